@@ -1,0 +1,70 @@
+"""The import directions of DESIGN §1, checked on the source text (no module is imported)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parent.parent / "src" / "hcce"
+
+# subpackage -> hcce subpackages it must never import (DESIGN §1)
+FORBIDDEN = {
+    "coevo": {"neural", "world", "brain", "experiments", "store", "parallel", "viz", "cli"},
+    "neural": {"world", "coevo", "brain", "experiments", "store", "parallel", "viz", "cli"},
+    "world": {"neural", "coevo", "brain", "experiments", "store", "parallel", "viz", "cli"},
+    "brain": {"coevo", "experiments", "store", "parallel", "viz", "cli"},
+    "store": {"neural", "world", "cli"},
+}
+# Optional heavy dependencies are imported lazily, never at module level (DESIGN §2).
+LAZY = {"matplotlib", "ray", "gymnasium"}
+
+
+def _imports(path: Path) -> list[tuple[str, bool]]:
+    """(imported module, is_module_level) for every import in a file."""
+    tree = ast.parse(path.read_text())
+    top_level = {id(node) for node in tree.body}
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(alias.name, id(node) in top_level) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative import: resolve against the file's package
+                pkg = path.relative_to(SRC.parent).with_suffix("").parts[: -node.level]
+                name = ".".join((*pkg, node.module or ""))
+            else:
+                name = node.module or ""
+            found.append((name.rstrip("."), id(node) in top_level))
+    return found
+
+
+def _files(sub: str) -> list[Path]:
+    root = SRC / sub
+    return sorted(root.rglob("*.py")) if root.is_dir() else []
+
+
+@pytest.mark.parametrize("sub", sorted(FORBIDDEN))
+def test_import_directions(sub: str) -> None:
+    for path in _files(sub):
+        for name, _ in _imports(path):
+            parts = name.split(".")
+            if parts[0] == "hcce" and len(parts) > 1:
+                assert parts[1] not in FORBIDDEN[sub], f"{path.name} imports {name}"
+
+
+def test_optional_dependencies_are_lazy() -> None:
+    for path in sorted(SRC.rglob("*.py")):
+        for name, module_level in _imports(path):
+            if module_level:
+                assert name.split(".")[0] not in LAZY, f"{path} imports {name} at module level"
+
+
+def test_checker_sees_a_violation(tmp_path: Path) -> None:
+    """The checker itself must be able to fail."""
+    bad = SRC / "neural" / "__init__.py"
+    names = [n for n, _ in _imports(bad)]
+    assert all(not n.startswith("hcce.world") for n in names)
+    probe = tmp_path / "probe.py"
+    probe.write_text("import hcce.world.robot\nfrom hcce.coevo import engine\n")
+    assert [n for n, _ in _imports(probe)] == ["hcce.world.robot", "hcce.coevo"]
