@@ -1,0 +1,229 @@
+"""The functional T-maze env, gymnax style (DESIGN §2, §4): ``reset`` and ``step``.
+
+``reset(key, params, config) -> (obs, state)`` and
+``step(key, state, action, params, config) -> (obs, state, reward, done, info)`` are pure
+functions of one robot; ``config`` is a static, hashable :class:`WorldConfig` (jit with
+``static_argnames="config"``), ``params`` and ``state`` are pytrees. :func:`reset_batch` and
+:func:`step_batch` ``vmap`` them over B robots sharing one key (common random numbers, §2).
+
+Timing. State ``t`` is what the robot is at global step ``t``; the observation returned with it
+is what the brain reads at step ``t``; ``step`` applies that step's action and returns state
+``t + 1``. The ``info`` of a step describes that step: its pair, step within the pair, phase,
+cue, correct side, reward and bump, plus the pair's choice and progress as they stand at the
+step's end (so a pair's last step reports the pair's outcome; the returned state may already
+be the next pair's start). ``reward`` is 1 on the steps whose phase is ``reward``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from hcce.world import protocol as P
+from hcce.world.config import WorldConfig
+from hcce.world.maze import build_maze
+from hcce.world.robot import clean_action, move
+from hcce.world.sensors import distance_readings, source_readings
+
+N_OBS = 24  # distance[8], light[8], reward[8]
+DEFAULT_CONFIG = WorldConfig()
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class EnvState:
+    """Everything about one robot in one lifetime (a pytree; add a leading B axis to batch)."""
+
+    pos: jax.Array  # (2,) centre, m
+    heading: jax.Array  # () rad, wrapped to [-π, π)
+    t: jax.Array  # () global step in the lifetime
+    pair: jax.Array  # () pair index, 0..2T-1 (2T once the lifetime is over)
+    k: jax.Array  # () step within the pair, 0..M-1
+    phase: jax.Array  # () SAMPLE/DELAY/RESPONSE/REWARD/PARKED
+    choice: jax.Array  # () NO_CHOICE/LEFT/RIGHT in this pair
+    reward_count: jax.Array  # () reward steps received in this pair
+    progress: jax.Array  # () running max of path progress in this pair, [0, 1]
+    bumps: jax.Array  # () bumps so far in the lifetime (B of eq. 3)
+    cue_sides: jax.Array  # (2T,) cue side of each pair
+    start_poses: jax.Array  # (2T, 3) jittered start pose of each pair
+    done: jax.Array  # () the lifetime is over
+
+
+def _geometry(config: WorldConfig):
+    return build_maze(config.maze)
+
+
+def _pair_values(state: EnvState, params: P.EnvParams, config: WorldConfig):
+    p = jnp.minimum(state.pair, config.n_pairs - 1)
+    cue = state.cue_sides[p]
+    strategy = params.schedule[p]
+    return cue, strategy, P.correct_side(cue, strategy)
+
+
+def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
+    """The 24 noisy readings of ``state``: distance[8], light[8], reward[8]; all 0 if parked."""
+    geo, s = _geometry(config), config.sensors
+    r = config.robot.radius
+    cue = state.cue_sides[jnp.minimum(state.pair, config.n_pairs - 1)]
+    lamp_on = state.k < config.cue_steps
+    in_reward = state.phase == P.REWARD
+    dist = distance_readings(state.pos, state.heading, jnp.asarray(geo.walls), r, s.distance_range)
+    lamps, sources = jnp.asarray(geo.lamps), jnp.asarray(geo.reward_sources)
+    light = source_readings(state.pos, state.heading, lamps[cue], lamp_on, r, s.light_d0)
+    side = jnp.maximum(state.choice, 0)  # the chosen arm's source; unused while no choice
+    reward = source_readings(state.pos, state.heading, sources[side], in_reward, r, s.light_d0)
+    clean = jnp.concatenate([dist, light, reward])
+    noisy = jnp.clip(clean + s.noise_sigma * jax.random.normal(key, (N_OBS,)), 0.0, 1.0)
+    parked = (state.phase == P.PARKED) | state.done
+    return jnp.where(parked, 0.0, noisy).astype(jnp.float32)
+
+
+def reset(
+    key: jax.Array, params: P.EnvParams, config: WorldConfig = DEFAULT_CONFIG
+) -> tuple[jax.Array, EnvState]:
+    """Start a lifetime from its lifetime key: (first observation, state)."""
+    del params  # the schedule is read per step; kept for the gymnax signature
+    geo = _geometry(config)
+    poses = P.start_poses(key, config)
+    i32 = jnp.int32
+    state = EnvState(
+        pos=poses[0, :2],
+        heading=poses[0, 2],
+        t=jnp.zeros((), i32),
+        pair=jnp.zeros((), i32),
+        k=jnp.zeros((), i32),
+        phase=jnp.zeros((), i32),
+        choice=jnp.full((), P.NO_CHOICE, i32),
+        reward_count=jnp.zeros((), i32),
+        progress=jnp.zeros((), jnp.float32),
+        bumps=jnp.zeros((), i32),
+        cue_sides=P.cue_sides(key, config),
+        start_poses=poses,
+        done=jnp.zeros((), bool),
+    )
+    state = dataclasses.replace(
+        state,
+        phase=P.phase_of(
+            state.k, state.pos[1], state.choice, state.reward_count, False, config, geo.cross_y
+        ),
+    )
+    return observe(P.reset_noise_key(key), state, config), state
+
+
+def step(
+    key: jax.Array,
+    state: EnvState,
+    action: jax.Array,
+    params: P.EnvParams,
+    config: WorldConfig = DEFAULT_CONFIG,
+) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, Any]]:
+    """Apply one step's wheel speeds (m/s; NaN -> 0; clipped to ±v_max); see module doc."""
+    geo = _geometry(config)
+    cue, strategy, correct = _pair_values(state, params, config)
+    phase = state.phase
+    reward = (phase == P.REWARD).astype(jnp.float32)
+
+    # Motion: only while free (sample/delay/response), past hold_steps, lifetime not over.
+    free = (phase <= P.RESPONSE) & (state.k >= config.hold_steps) & ~state.done
+    pos, heading, bumped = move(
+        state.pos,
+        state.heading,
+        clean_action(action, config.robot),
+        jnp.asarray(geo.walls),
+        config.robot,
+    )
+    pos = jnp.where(free, pos, state.pos)
+    heading = jnp.where(free, heading, state.heading)
+    bump = bumped & free
+
+    # Choice: the centre enters an end zone (x beyond ±zone_x in the cross-corridor).
+    in_zone = (pos[1] >= geo.cross_y) & (jnp.abs(pos[0]) >= geo.zone_x)
+    chose = free & (state.choice == P.NO_CHOICE) & in_zone
+    choice = jnp.where(chose, jnp.where(pos[0] > 0, P.RIGHT, P.LEFT), state.choice)
+    y_start = state.start_poses[jnp.minimum(state.pair, config.n_pairs - 1), 1]
+    here = P.progress(pos, y_start, float(geo.junction[1]), geo.cross_y, geo.zone_x)
+    progress = jnp.where(chose, 1.0, jnp.maximum(state.progress, here))
+    reward_count = state.reward_count + (phase == P.REWARD)
+
+    # Advance time; at a pair boundary re-place the robot at the next pair's start.
+    t, k = state.t + 1, state.k + 1
+    pair_end = (k == config.pair_steps) & ~state.done
+    done = state.done | (t >= config.lifetime_steps)
+    pair = state.pair + pair_end
+    start = state.start_poses[jnp.minimum(pair, config.n_pairs - 1)]
+    new = EnvState(
+        pos=jnp.where(pair_end & ~done, start[:2], pos),
+        heading=jnp.where(pair_end & ~done, start[2], heading),
+        t=jnp.where(state.done, state.t, t),
+        pair=pair,
+        k=jnp.where(pair_end, 0, jnp.where(state.done, state.k, k)),
+        phase=phase,
+        choice=jnp.where(pair_end, P.NO_CHOICE, choice),
+        reward_count=jnp.where(pair_end, 0, reward_count),
+        progress=jnp.where(pair_end, 0.0, progress),
+        bumps=state.bumps + bump,
+        cue_sides=state.cue_sides,
+        start_poses=state.start_poses,
+        done=done,
+    )
+    _, _, new_correct = _pair_values(new, params, config)
+    new_phase = P.phase_of(
+        new.k,
+        new.pos[1],
+        new.choice,
+        new.reward_count,
+        P.is_correct(new.choice, new_correct),
+        config,
+        geo.cross_y,
+    )
+    new = dataclasses.replace(new, phase=jnp.where(done, P.PARKED, new_phase).astype(jnp.int32))
+    obs = observe(key, new, config)
+    info = {
+        "t": state.t,
+        "pair": state.pair,
+        "k": state.k,
+        "phase": phase,
+        "cue_side": cue,
+        "cue_on": state.k < config.cue_steps,
+        "strategy": strategy,
+        "correct_side": correct,
+        "choice": choice,
+        "chose": chose,
+        "rewarded": P.is_correct(choice, correct),
+        "reward": reward,
+        "bump": bump,
+        "bumps": new.bumps,
+        "progress": progress,
+        "pair_end": pair_end,
+        "pos": pos,
+        "heading": heading,
+    }
+    return obs, new, reward, done, info
+
+
+def _key_axis(key: jax.Array) -> int | None:
+    """0 if ``key`` holds one key per robot, None if it is one key shared by all."""
+    typed = jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+    return 0 if key.ndim > (0 if typed else 1) else None
+
+
+def reset_batch(
+    key: jax.Array, params: P.EnvParams, config: WorldConfig = DEFAULT_CONFIG
+) -> tuple[jax.Array, EnvState]:
+    """:func:`reset` for B robots: ``params`` with a leading B axis; one key or B keys."""
+    return jax.vmap(lambda k, p: reset(k, p, config), in_axes=(_key_axis(key), 0))(key, params)
+
+
+def step_batch(
+    key: jax.Array,
+    state: EnvState,
+    action: jax.Array,
+    params: P.EnvParams,
+    config: WorldConfig = DEFAULT_CONFIG,
+):
+    """:func:`step` for B robots: state, action (B, 2), params batched; one key or B keys."""
+    fn = lambda k, s, a, p: step(k, s, a, p, config)  # noqa: E731
+    return jax.vmap(fn, in_axes=(_key_axis(key), 0, 0, 0))(key, state, action, params)
