@@ -1,0 +1,191 @@
+"""The epoch loop of HCCE (DESIGN §6): vary, assemble, evaluate, assign fitness, log.
+
+One epoch ``e`` (``state.epoch == e`` before it):
+
+1. if ``e > 0``, every evolving species takes one evolutionary step from the fitness of
+   epoch ``e - 1`` (operators stream of epoch ``e``; :mod:`.operators`);
+2. every top-CG individual resolves to an assembly, plus coverage (:mod:`.assembly`);
+3. the distinct assemblies go to ``evaluate`` as one batch (optionally in fixed-size
+   chunks), all with the epoch's evaluation key (common random numbers);
+4. eq. (2) then eq. (1) give each individual its fitness (:mod:`.fitness`);
+5. the best assembly (by the top species' expression) is kept for next epoch's coverage,
+   and per-species statistics are returned.
+
+So the returned state holds each population together with its own fitness.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import jax
+import numpy as np
+
+from . import assembly, keys
+from .errors import EvaluationError
+from .expr import FitnessFn
+from .fitness import assign, ranking, top_scores
+from .hierarchy import Hierarchy, build_hierarchy
+from .operators import step
+from .spec import EngineConfig, SpeciesSpec
+from .state import EcoState, initial_state
+
+Batch = dict[str, np.ndarray]
+MeasureTable = dict[str, dict[str, np.ndarray]]
+Evaluate = Callable[[Batch, jax.Array], Mapping[str, Mapping[str, np.ndarray]]]
+
+
+@dataclass(frozen=True, eq=False)
+class Engine:
+    """A compiled hierarchy plus the engine's config: the static part of a run."""
+
+    hierarchy: Hierarchy
+    config: EngineConfig
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.hierarchy.names
+
+
+def make_engine(
+    species: Sequence[SpeciesSpec],
+    config: EngineConfig | None = None,
+    functions: Mapping[str, FitnessFn] | None = None,
+) -> Engine:
+    """Validate the hierarchy and compile its fitness expressions.
+
+    ``functions`` adds ``"@name"`` fitness callables to the process-wide registry's.
+    """
+    config = config or EngineConfig()
+    return Engine(build_hierarchy(species, functions, config.measures), config)
+
+
+def init(engine: Engine, seed: int) -> EcoState:
+    """The ecosystem before its first epoch (random, seeded and frozen populations)."""
+    return initial_state(engine.hierarchy, seed)
+
+
+def _check_measures(out: object, size: int) -> MeasureTable:
+    if not isinstance(out, Mapping):
+        raise EvaluationError(f"evaluate must return task -> measure -> array, got {type(out)}")
+    table: MeasureTable = {}
+    for task, measures in out.items():
+        if not isinstance(measures, Mapping):
+            raise EvaluationError(f"evaluate: task {task!r} is not a measure -> array map")
+        table[task] = {}
+        for name, values in measures.items():
+            arr = np.asarray(values, dtype=np.float64)
+            if arr.shape != (size,):
+                raise EvaluationError(
+                    f"evaluate: task {task!r}, measure {name!r} has shape {arr.shape}, "
+                    f"expected ({size},)"
+                )
+            table[task][name] = arr
+    return table
+
+
+def evaluate_batch(
+    evaluate: Evaluate, batch: Batch, key: jax.Array, chunk_size: int | None
+) -> MeasureTable:
+    """``evaluate`` on ``batch`` (``K`` assemblies), in chunks of exactly ``chunk_size``
+    (the last padded by repeating the last assembly) all with the same ``key``."""
+    size = len(next(iter(batch.values())))
+    if chunk_size is None:
+        return _check_measures(evaluate(batch, key), size)
+    parts = []
+    for start in range(0, size, chunk_size):
+        idx = np.minimum(np.arange(start, start + chunk_size), size - 1)
+        out = _check_measures(evaluate({n: g[idx] for n, g in batch.items()}, key), chunk_size)
+        keep = min(chunk_size, size - start)
+        parts.append({t: {m: v[:keep] for m, v in ms.items()} for t, ms in out.items()})
+    return {
+        t: {m: np.concatenate([p[t][m] for p in parts]) for m in ms} for t, ms in parts[0].items()
+    }
+
+
+def _diversity(pop: np.ndarray, is_ps: bool) -> float:
+    """DESIGN §6: mean over genes of the population's std (PS) / of distinct IDs (CG)."""
+    if is_ps:
+        return float(np.mean(np.std(pop, axis=0)))
+    s = np.sort(pop, axis=0)
+    return float(np.mean(1 + np.count_nonzero(s[1:] != s[:-1], axis=0)))
+
+
+def species_stats(h: Hierarchy, pops: Sequence[np.ndarray], fitness: Sequence[np.ndarray]) -> dict:
+    """Per species: best/mean/median fitness, diversity, distinct IDs the level above uses."""
+    out = {}
+    for s, spec in enumerate(h.specs):
+        f = fitness[s]
+        p = h.parent[s]
+        used = None if p < 0 else int(np.unique(pops[p][:, h.parent_col[s]]).size)
+        out[spec.name] = {
+            "best": float(np.max(f)),
+            "mean": float(np.mean(f)),
+            "median": float(np.median(f)),
+            "diversity": _diversity(pops[s], spec.kind == "ps"),
+            "used_ids": used,
+        }
+    return out
+
+
+def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState, dict]:
+    """One epoch; returns the new state and the epoch's log (plain, JSON-able)."""
+    h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
+    pops = [np.asarray(state.populations[n]) for n in h.names]
+    if e > 0:
+        words = keys.stream_words(seed, e, keys.STREAM_OPERATORS)
+        for s, spec in enumerate(h.specs):
+            if not h.evolving[s]:
+                continue
+            member_sizes = None if spec.kind == "ps" else h.sizes[list(h.members[s])]
+            pops[s] = step(
+                keys.branch_rng(words, int(h.stream_ids[s])),
+                pops[s],
+                state.fitness[spec.name],
+                state.secondary[spec.name],
+                spec.operators,
+                member_sizes,
+            )
+    cov_words = keys.stream_words(seed, e, keys.STREAM_COVERAGE) if cfg.coverage != "none" else ()
+    best_prev = state.best_assembly if np.all(state.best_assembly >= 0) else None
+    asm = assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
+    measures = evaluate_batch(
+        evaluate, assembly.batch(h, pops, asm.unique), keys.evaluation_key(seed, e), cfg.chunk_size
+    )
+    fitness, secondary = assign(h, asm, measures)
+
+    score, sec = top_scores(h, measures, asm.n_unique)
+    row = int(ranking(score[asm.inverse], sec[asm.inverse])[0])
+    k = int(asm.inverse[row])
+    new = EcoState(
+        seed=seed,
+        epoch=e + 1,
+        populations=dict(zip(h.names, pops, strict=True)),
+        fitness=dict(zip(h.names, fitness, strict=True)),
+        secondary=dict(zip(h.names, secondary, strict=True)),
+        best_assembly=asm.ids[row],
+        best_score=float(score[k]),
+    )
+    log = {
+        "epoch": e,
+        "n_assemblies": asm.n_top,
+        "n_coverage": asm.n_rows - asm.n_top,
+        "n_evaluations": asm.n_unique,
+        "best_score": float(score[k]),
+        "best_assembly": {n: int(i) for n, i in zip(h.names, asm.ids[row], strict=True)},
+        "best_measures": {t: {m: float(v[k]) for m, v in ms.items()} for t, ms in measures.items()},
+        "species": species_stats(h, pops, fitness),
+    }
+    return new, log
+
+
+def run(
+    engine: Engine, state: EcoState, evaluate: Evaluate, n_epochs: int
+) -> tuple[EcoState, list[dict]]:
+    """``n_epochs`` epochs from ``state``; resuming from a checkpoint gives the same result."""
+    logs = []
+    for _ in range(n_epochs):
+        state, log = epoch(engine, state, evaluate)
+        logs.append(log)
+    return state, logs
