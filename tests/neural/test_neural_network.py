@@ -150,3 +150,20 @@ def test_second_call_with_new_params_compiles_nothing() -> None:
     assert sizes[1] == sizes[2] == sizes[0]
     jax.block_until_ready(fn(params, init_state(params), seq[:4]))  # the guard can fail
     assert fn._cache_size() == sizes[0] + 1
+
+
+def test_learning_off_keeps_weights_and_activations() -> None:
+    rng = np.random.default_rng(8)
+    params = build_params(SMALL, random_genomes(SMALL, 3, rng, rule=[1, 4, 8]))
+    state = random_state(params, rng)
+    sensors = jnp.asarray(rng.random((3, SMALL.n_sensor_inputs)), jnp.float32)
+    fixed = step(params, state, sensors, learn=False)
+    plastic = step(params, state, sensors)
+    for name in ("P", "M"):
+        for a, b in zip(fixed.activations[name], plastic.activations[name], strict=True):
+            np.testing.assert_array_equal(a, b)
+        for w_fixed, w_old in zip(fixed.weights[name], state.weights[name], strict=True):
+            np.testing.assert_array_equal(w_fixed, w_old)
+        before, after = state.weights[name], plastic.weights[name]
+        moved = [not np.allclose(before[s], after[s]) for s in range(6)]
+        assert any(moved)

@@ -15,6 +15,7 @@ synapses and the motor readout included; its activations and weights still evolv
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -70,7 +71,7 @@ def excitatory_outputs(spec: NetworkSpec, state: NetworkState, sensors, lesion=N
     return outputs
 
 
-def _agent_step(p: AgentParams, a, weights, pre):
+def _agent_step(p: AgentParams, a, weights, pre, learn: bool):
     """One agent, one assembly. ``pre`` maps source A/E/I to presynaptic outputs at t."""
     drive = {"E": 0.0, "I": 0.0}
     for s, (src, tgt) in enumerate(SYNAPSE_SETS):
@@ -79,6 +80,8 @@ def _agent_step(p: AgentParams, a, weights, pre):
     for k, pop in enumerate(("E", "I")):
         target = jax.nn.sigmoid(p.beta[k] * (drive[pop] - p.theta[k]))
         new_a.append(a[k] + p.alpha[k] * (target - a[k]))
+    if not learn:
+        return tuple(new_a), weights
     post = {"E": new_a[0], "I": new_a[1]}
     new_w = []
     for s, (src, tgt) in enumerate(SYNAPSE_SETS):
@@ -88,7 +91,7 @@ def _agent_step(p: AgentParams, a, weights, pre):
     return tuple(new_a), tuple(new_w)
 
 
-def _step_one(params: NetworkParams, state: NetworkState, sensors, lesion):
+def _step_one(params: NetworkParams, state: NetworkState, sensors, lesion, learn: bool):
     spec = params.spec
     outputs = excitatory_outputs(spec, state, sensors, lesion)
     activations, weights = {}, {}
@@ -102,17 +105,20 @@ def _step_one(params: NetworkParams, state: NetworkState, sensors, lesion):
             "I": a[1],
         }
         activations[agent.name], weights[agent.name] = _agent_step(
-            params.agents[agent.name], a, state.weights[agent.name], pre
+            params.agents[agent.name], a, state.weights[agent.name], pre, learn
         )
     return NetworkState(activations=activations, weights=weights)
 
 
-def step(params: NetworkParams, state: NetworkState, sensors, lesion=None) -> NetworkState:
+def step(
+    params: NetworkParams, state: NetworkState, sensors, lesion=None, *, learn: bool = True
+) -> NetworkState:
     """One synchronous step of B assemblies. ``sensors [B, n_sensor_inputs]`` are the readings
-    at t; ``lesion [B, n_agents]`` (1 = silenced, spec agent order) is optional."""
+    at t; ``lesion [B, n_agents]`` (1 = silenced, spec agent order) is optional. ``learn``
+    (a Python bool, static under jit) switches plasticity off, for analyses and benchmarks."""
     if lesion is None:
-        return jax.vmap(lambda p, s, x: _step_one(p, s, x, None))(params, state, sensors)
-    return jax.vmap(_step_one)(params, state, sensors, lesion)
+        return jax.vmap(partial(_step_one, lesion=None, learn=learn))(params, state, sensors)
+    return jax.vmap(partial(_step_one, learn=learn))(params, state, sensors, lesion)
 
 
 def _averaging(members: np.ndarray) -> np.ndarray:
@@ -157,13 +163,15 @@ def motor_command(params: NetworkParams, state: NetworkState, lesion=None) -> ja
     return v_max * (2 * a_e @ jnp.asarray(groups[:, 2], a_e.dtype).T - 1)
 
 
-def simulate(params: NetworkParams, state: NetworkState, sensor_seq, lesion=None):
+def simulate(
+    params: NetworkParams, state: NetworkState, sensor_seq, lesion=None, *, learn: bool = True
+):
     """Run ``step`` over ``sensor_seq [T, B, n_sensor_inputs]``; returns the final state and
     the motor commands ``[T, B, 2]`` (empty if no motor agent)."""
     has_motor = params.spec.motor is not None
 
     def body(st, sensors):
-        st = step(params, st, sensors, lesion)
+        st = step(params, st, sensors, lesion, learn=learn)
         out = motor_command(params, st, lesion) if has_motor else jnp.zeros(0)
         return st, out
 
