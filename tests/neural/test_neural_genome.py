@@ -7,10 +7,12 @@ import re
 
 import numpy as np
 import pytest
+from neural_cases import SMALL, one, random_genomes
 
+from hcce.neural import reference
 from hcce.neural.config import NeuralConfig
 from hcce.neural.genome import GenomeError, decode_cortical, decode_link, decode_rule
-from hcce.neural.params import build_params
+from hcce.neural.params import build_params, decode_network
 from hcce.neural.spec import AgentSpec, LinkSpec, NetworkSpec, NetworkSpecError
 
 
@@ -103,3 +105,22 @@ def test_build_params_names_bad_genomes(rng) -> None:
         build_params(spec, {**good, "light->A": good["light->A"][:, :15]})
     with pytest.raises(GenomeError, match="disagree on the batch size"):
         build_params(spec, {**good, "A": good["A"][:2]})
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.37, 1.0])
+def test_connectivity_masks_match_reference_synapses(radius) -> None:
+    genomes = random_genomes(SMALL, 3, np.random.default_rng(9), radius=np.full(3, radius))
+    decoded = decode_network(SMALL, genomes)
+    for b in range(3):
+        net = reference.build(SMALL, one(genomes, b))
+        for ag in net.agents:
+            offsets = np.cumsum([0] + [n for _, n in ag.afferent])
+            for s, (src, _) in enumerate(reference.SETS):
+                expected = np.zeros_like(decoded[ag.name].masks[s][b])
+                for n, syns in enumerate(ag.synapses[s]):
+                    for link, j in syns:
+                        expected[n, (offsets[link] if src == "A" else 0) + j] = True
+                np.testing.assert_array_equal(decoded[ag.name].masks[s][b], expected)
+    total = sum(m.sum() for d in decoded.values() for m in d.masks)
+    assert (total == 0) == (radius == 0.0)
+    assert decoded["P"].genes.rule.dtype == np.int32

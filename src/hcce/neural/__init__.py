@@ -28,7 +28,13 @@ from hcce.neural.network import (
     simulate,
     step,
 )
-from hcce.neural.params import AgentParams, NetworkParams, build_params
+from hcce.neural.params import (
+    AgentParams,
+    DecodedAgent,
+    NetworkParams,
+    build_params,
+    decode_network,
+)
 from hcce.neural.rules import RULE_NAMES
 from hcce.neural.spec import (
     CORTICAL_GENOME_LENGTH,
@@ -47,6 +53,7 @@ __all__ = [
     "AgentParams",
     "AgentSpec",
     "CorticalGenes",
+    "DecodedAgent",
     "GenomeError",
     "LinkSpec",
     "NetworkParams",
@@ -58,6 +65,7 @@ __all__ = [
     "build_params",
     "decode_cortical",
     "decode_link",
+    "decode_network",
     "excitatory_outputs",
     "init_state",
     "motor_command",

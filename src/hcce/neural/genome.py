@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
 import numpy as np
 
 from hcce.neural.config import NeuralConfig
@@ -69,6 +70,13 @@ class CorticalGenes:
     alpha: np.ndarray
     beta: np.ndarray
     theta: np.ndarray
+
+
+jax.tree_util.register_dataclass(
+    CorticalGenes,
+    data_fields=["radius", "rule", "eta", "gain", "w0", "alpha", "beta", "theta"],
+    meta_fields=[],
+)
 
 
 def decode_cortical(

@@ -8,7 +8,8 @@ the mask, gain, sign and the per-link mean are folded into one constant matrix
 
 (``count_l(n)``: synapses of target n from link l, or from the set's source for E and I sets;
 0 where there are none), so the drive is ``h_n = sum_s sum_j C_s[n, j] w_nj x_j``: a mean per
-link, summed over links. Decoding happens once, in float64, then is cast.
+link, summed over links. Decoding happens once, in float64 (``decode_network``: genes,
+boolean masks, rule ids); ``build_params`` casts the folded constants to the run's dtype.
 """
 
 from __future__ import annotations
@@ -20,7 +21,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.neural.genome import SYNAPSE_SETS, GenomeError, decode_cortical, decode_link
+from hcce.neural.genome import (
+    SYNAPSE_SETS,
+    CorticalGenes,
+    GenomeError,
+    decode_cortical,
+    decode_link,
+)
 from hcce.neural.geometry import grid_positions, neighbourhood_mask, pairwise_distances
 from hcce.neural.rules import RULE_COEFFICIENTS, RULE_SELECTORS
 from hcce.neural.spec import AgentSpec, NetworkSpec
@@ -119,34 +126,62 @@ def set_masks(
     return masks
 
 
-def build_params(
-    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], dtype=jnp.float32
-) -> NetworkParams:
-    """Decode every agent's and link's genome ``[B, d]`` into one batched parameter pytree."""
+@dataclass(frozen=True)
+class DecodedAgent:
+    """One agent of B assemblies decoded in float64 (host NumPy): its genes, the boolean
+    connectivity mask of each set, and each synapse's share of its link (or set) mean."""
+
+    genes: CorticalGenes
+    masks: tuple[np.ndarray, ...]  # 6 x bool [B, n_target, n_source]
+    shares: tuple[np.ndarray, ...]  # 6 x float64 [B, n_target, n_source]: mask / count
+
+
+jax.tree_util.register_dataclass(
+    DecodedAgent, data_fields=["genes", "masks", "shares"], meta_fields=[]
+)
+
+
+def decode_network(spec: NetworkSpec, genomes: Mapping[str, np.ndarray]) -> dict[str, DecodedAgent]:
+    """Every agent's genome and the genomes of the links onto it, decoded (DESIGN §3.3–§3.4)."""
     check_genome_names(spec, genomes)
-    agents = {}
+    batch_size(genomes)
+    decoded = {}
     for agent in spec.agents:
         genes = decode_cortical(genomes[agent.name], spec.config, name=agent.name)
         terminals, active, owner = afferent_terminals(spec, agent.name, genomes)
         n_links = len(spec.links_onto(agent.name))
-        coef = []
-        for s, mask in enumerate(set_masks(agent, genes.radius, terminals, active)):
-            src = SYNAPSE_SETS[s][0]
+        masks = set_masks(agent, genes.radius, terminals, active)
+        shares = []
+        for (src, _), mask in zip(SYNAPSE_SETS, masks, strict=True):
             if src == "A":
-                share = per_link_mean(mask, owner, n_links)
+                shares.append(per_link_mean(mask, owner, n_links))
             else:
                 count = mask.sum(axis=-1, keepdims=True)
-                share = np.where(count > 0, mask / np.maximum(count, 1), 0.0)
-            sign = -1.0 if src == "I" else 1.0
-            coef.append(jnp.asarray(sign * genes.gain[:, s, None, None] * share, dtype))
-        agents[agent.name] = AgentParams(
-            coef=tuple(coef),
-            w0=jnp.asarray(genes.w0, dtype),
-            eta=jnp.asarray(genes.eta, dtype),
-            rule_coef=jnp.asarray(RULE_COEFFICIENTS[genes.rule], dtype),
-            rule_sel=jnp.asarray(RULE_SELECTORS[genes.rule], dtype),
-            alpha=jnp.asarray(genes.alpha, dtype),
-            beta=jnp.asarray(genes.beta, dtype),
-            theta=jnp.asarray(genes.theta, dtype),
+                shares.append(np.where(count > 0, mask / np.maximum(count, 1), 0.0))
+        decoded[agent.name] = DecodedAgent(genes, tuple(masks), tuple(shares))
+    return decoded
+
+
+def build_params(
+    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], dtype=jnp.float32
+) -> NetworkParams:
+    """Decode every agent's and link's genome ``[B, d]`` into one batched parameter pytree."""
+    agents = {}
+    for name, d in decode_network(spec, genomes).items():
+        g = d.genes
+        sign = np.array([-1.0 if src == "I" else 1.0 for src, _ in SYNAPSE_SETS])
+        coef = tuple(
+            jnp.asarray(sign[s] * g.gain[:, s, None, None] * share, dtype)
+            for s, share in enumerate(d.shares)
+        )
+        agents[name] = AgentParams(
+            coef=coef,
+            w0=jnp.asarray(g.w0, dtype),
+            eta=jnp.asarray(g.eta, dtype),
+            rule_coef=jnp.asarray(RULE_COEFFICIENTS[g.rule], dtype),
+            rule_sel=jnp.asarray(RULE_SELECTORS[g.rule], dtype),
+            alpha=jnp.asarray(g.alpha, dtype),
+            beta=jnp.asarray(g.beta, dtype),
+            theta=jnp.asarray(g.theta, dtype),
         )
     return NetworkParams(agents=agents, spec=spec)
