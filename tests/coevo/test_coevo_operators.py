@@ -113,3 +113,14 @@ def test_properties_over_epochs(sizes: tuple[int, int, int], seed: int, n_epochs
                 keep = n_elite(len(prev.fitness[name]), 0.5)
                 elite = ranking(prev.fitness[name], prev.secondary[name])[:keep]
                 np.testing.assert_array_equal(pops[name][elite], prev.populations[name][elite])
+
+
+def test_frozen_species_bit_identical_after_many_epochs() -> None:
+    engine, sources = _frozen_ecosystem((6, 6, 6), 17)
+    dims = {"A": 2, "B": 2, "C": 2, "D": 3}
+    evaluate = separable_evaluator(separable_targets(dims, 3))
+    state, _ = coevo.run(engine, coevo.init(engine, 17), evaluate, 30)
+    np.testing.assert_array_equal(state.populations["C"], sources["C"][1:2])
+    np.testing.assert_array_equal(state.populations["D"], sources["D"])
+    assert state.populations["G2"].tolist() == [[0, int(sources["G2"][3, 1])]]
+    assert not np.array_equal(state.populations["A"], sources["A"])  # the seeded one evolved

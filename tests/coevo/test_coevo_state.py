@@ -115,6 +115,12 @@ def test_checkpoint_errors_name_the_culprit() -> None:
     next(d for d in meta["species"] if d["name"] == "A")["size"] = 11
     with pytest.raises(CheckpointError, match="species 'A': size is 11, engine has 10"):
         coevo.from_data(h, arrays, meta)
+    arrays, meta = _tamper(engine, state, "best_assembly", lambda a: a + 100)
+    with pytest.raises(CheckpointError, match="best assembly: ID 100 of species 'top'"):
+        coevo.from_data(h, arrays, meta)
+    arrays, meta = _tamper(engine, state, "secondary/A", lambda a: a[:, :1])
+    with pytest.raises(CheckpointError, match="array 'secondary/A' has shape"):
+        coevo.from_data(h, arrays, meta)
     with pytest.raises(CheckpointError, match="format"):
         coevo.from_data(h, arrays, {**meta, "format_version": 99})
     other = coevo.make_engine([*_species()[:5], coevo.ps("C", 5, 4, fitness={"task": "part_C"})])

@@ -125,7 +125,16 @@ def compile_expression(
                 f"fitness expression {text!r} names unregistered function {name!r}"
             )
         fn = table[name]
-        return Expression(text, None, lambda m: fn(m))
+
+        def call(m: Measures) -> np.ndarray:
+            try:
+                return fn(m)
+            except KeyError as err:  # the callable read a measure the evaluator lacks
+                raise FitnessExpressionError(
+                    f"fitness function {text!r} reads unknown measure {err.args[0]!r}"
+                ) from None
+
+        return Expression(text, None, call)
     try:
         tree = ast.parse(stripped, mode="eval")
     except SyntaxError as err:

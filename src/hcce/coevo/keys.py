@@ -25,6 +25,8 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+from .errors import CoevoError
+
 DOMAIN_EPOCHS, DOMAIN_INIT, DOMAIN_CHAMPION, DOMAIN_REPLAY = 0, 1, 2, 3
 STREAM_OPERATORS, STREAM_COVERAGE, STREAM_EVALUATION = 0, 1, 2
 # Branch of the coverage stream for the first epoch's random base assembly (the hierarchy
@@ -34,7 +36,7 @@ COVERAGE_BASE = 0xFFFFFFFF
 
 def check_seed(seed: int) -> int:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
-        raise ValueError(f"run seed must be an int in [0, 2**63), got {seed!r}")
+        raise CoevoError(f"run seed must be an int in [0, 2**63), got {seed!r}")
     return int(seed)
 
 

@@ -106,9 +106,15 @@ class SpeciesSpec:
         set_(self, "fitness", _task_map(self.fitness, "fitness", self.name))
         set_(self, "secondary", _task_map(self.secondary, "secondary", self.name))
         if self.kind == "ps":
+            if self.genome_length is not None and isinstance(self.genome_length, np.integer):
+                set_(self, "genome_length", int(self.genome_length))
             if self.members:
                 raise HierarchyError(f"PS species {self.name!r} cannot have members")
-            if not isinstance(self.genome_length, int) or self.genome_length < 1:
+            if (
+                isinstance(self.genome_length, bool)
+                or not isinstance(self.genome_length, int | np.integer)
+                or self.genome_length < 1
+            ):
                 raise HierarchyError(
                     f"PS species {self.name!r}: genome_length must be an int >= 1, "
                     f"got {self.genome_length!r}"

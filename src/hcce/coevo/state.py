@@ -48,9 +48,9 @@ class EcoState:
     best_score: float
 
     def __post_init__(self) -> None:
-        for table in (self.populations, self.fitness, self.secondary):
-            for name, a in table.items():
-                table[name] = _frozen(a)
+        for table in ("populations", "fitness", "secondary"):
+            frozen = {name: _frozen(a) for name, a in getattr(self, table).items()}
+            object.__setattr__(self, table, frozen)
         object.__setattr__(self, "best_assembly", _frozen(self.best_assembly))
 
 
@@ -170,10 +170,13 @@ def from_data(h: Hierarchy, arrays: Mapping[str, np.ndarray], meta: Mapping) -> 
     if extra:
         raise CheckpointError(f"checkpoint has species {extra[0]!r} the engine does not know")
 
-    def get(key: str) -> np.ndarray:
+    def get(key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
         if key not in arrays:
             raise CheckpointError(f"checkpoint lacks array {key!r}")
-        return np.asarray(arrays[key])
+        a = np.asarray(arrays[key])
+        if shape is not None and a.shape != shape:
+            raise CheckpointError(f"checkpoint array {key!r} has shape {a.shape}, expected {shape}")
+        return a
 
     seed = check_seed(int(meta["seed"]))
     pops, fit, sec = {}, {}, {}
@@ -200,9 +203,15 @@ def from_data(h: Hierarchy, arrays: Mapping[str, np.ndarray], meta: Mapping) -> 
         if not spec.evolving and not np.array_equal(pop, initial_population(h, s, seed)):
             raise CheckpointError(f"checkpoint's frozen species {name!r} differs from its source")
         pops[name] = pop
-        fit[name] = get(f"fitness/{name}").astype(np.float64).reshape(n)
-        sec[name] = get(f"secondary/{name}").astype(np.float64).reshape(n, len(h.secondary[s]))
-    best = get("best_assembly").astype(np.int64).reshape(len(h.specs))
+        fit[name] = get(f"fitness/{name}", (n,)).astype(np.float64)
+        sec[name] = get(f"secondary/{name}", (n, len(h.secondary[s]))).astype(np.float64)
+    best = get("best_assembly", (len(h.specs),)).astype(np.int64)
+    if not (np.all(best == -1) or np.all((best >= 0) & (best < h.sizes))):
+        bad = int(np.flatnonzero((best < 0) | (best >= h.sizes))[0])
+        raise CheckpointError(
+            f"checkpoint best assembly: ID {best[bad]} of species {h.names[bad]!r} "
+            f"outside 0..{h.sizes[bad] - 1}"
+        )
     return EcoState(
         seed=seed,
         epoch=int(meta["epoch"]),
