@@ -26,7 +26,7 @@ from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.maze import build_maze
 from hcce.world.robot import clean_action, move
-from hcce.world.sensors import distance_readings, source_readings
+from hcce.world.sensors import distance_readings, sensor_frames, source_readings
 
 N_OBS = 24  # distance[8], light[8], reward[8]
 DEFAULT_CONFIG = WorldConfig()
@@ -56,10 +56,21 @@ def _geometry(config: WorldConfig):
     return build_maze(config.maze)
 
 
-def _pair_values(state: EnvState, params: P.EnvParams, config: WorldConfig):
-    p = jnp.minimum(state.pair, config.n_pairs - 1)
-    cue = state.cue_sides[p]
-    strategy = params.schedule[p]
+def take(table: jax.Array, i: jax.Array) -> jax.Array:
+    """``table[i]`` along the leading axis as a one-hot select, clamped to the last row.
+
+    Under ``vmap`` an index becomes a gather, which XLA:CPU runs far slower than a select over
+    these tiny tables (2 sides, 2·T pairs).
+    """
+    n = table.shape[0]
+    hot = jnp.arange(n) == jnp.minimum(i, n - 1)
+    hot = hot.reshape((n,) + (1,) * (table.ndim - 1))
+    return jnp.sum(jnp.where(hot, table, jnp.zeros((), table.dtype)), axis=0)
+
+
+def _pair_values(state: EnvState, params: P.EnvParams):
+    cue = take(state.cue_sides, state.pair)
+    strategy = take(params.schedule, state.pair)
     return cue, strategy, P.correct_side(cue, strategy)
 
 
@@ -67,14 +78,19 @@ def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
     """The 24 noisy readings of ``state``: distance[8], light[8], reward[8]; all 0 if parked."""
     geo, s = _geometry(config), config.sensors
     r = config.robot.radius
-    cue = state.cue_sides[jnp.minimum(state.pair, config.n_pairs - 1)]
+    cue = take(state.cue_sides, state.pair)
     lamp_on = state.k < config.cue_steps
     in_reward = state.phase == P.REWARD
-    dist = distance_readings(state.pos, state.heading, jnp.asarray(geo.walls), r, s.distance_range)
+    frames = sensor_frames(state.pos, state.heading, r)  # shared by all 24 sensors
+    dist = distance_readings(state.pos, state.heading, geo.walls, r, s.distance_range, frames)
     lamps, sources = jnp.asarray(geo.lamps), jnp.asarray(geo.reward_sources)
-    light = source_readings(state.pos, state.heading, lamps[cue], lamp_on, r, s.light_d0)
+    light = source_readings(
+        state.pos, state.heading, take(lamps, cue), lamp_on, r, s.light_d0, frames
+    )
     side = jnp.maximum(state.choice, 0)  # the chosen arm's source; unused while no choice
-    reward = source_readings(state.pos, state.heading, sources[side], in_reward, r, s.light_d0)
+    reward = source_readings(
+        state.pos, state.heading, take(sources, side), in_reward, r, s.light_d0, frames
+    )
     clean = jnp.concatenate([dist, light, reward])
     noisy = jnp.clip(clean + s.noise_sigma * jax.random.normal(key, (N_OBS,)), 0.0, 1.0)
     parked = (state.phase == P.PARKED) | state.done
@@ -122,7 +138,7 @@ def step(
 ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, Any]]:
     """Apply one step's wheel speeds (m/s; NaN -> 0; clipped to ±v_max); see module doc."""
     geo = _geometry(config)
-    cue, strategy, correct = _pair_values(state, params, config)
+    cue, strategy, correct = _pair_values(state, params)
     phase = state.phase
     reward = (phase == P.REWARD).astype(jnp.float32)
 
@@ -132,7 +148,7 @@ def step(
         state.pos,
         state.heading,
         clean_action(action, config.robot),
-        jnp.asarray(geo.walls),
+        geo.walls,
         config.robot,
     )
     pos = jnp.where(free, pos, state.pos)
@@ -143,7 +159,7 @@ def step(
     in_zone = (pos[1] >= geo.cross_y) & (jnp.abs(pos[0]) >= geo.zone_x)
     chose = free & (state.choice == P.NO_CHOICE) & in_zone
     choice = jnp.where(chose, jnp.where(pos[0] > 0, P.RIGHT, P.LEFT), state.choice)
-    y_start = state.start_poses[jnp.minimum(state.pair, config.n_pairs - 1), 1]
+    y_start = take(state.start_poses, state.pair)[1]
     here = P.progress(pos, y_start, float(geo.junction[1]), geo.cross_y, geo.zone_x)
     progress = jnp.where(chose, 1.0, jnp.maximum(state.progress, here))
     reward_count = state.reward_count + (phase == P.REWARD)
@@ -153,7 +169,7 @@ def step(
     pair_end = (k == config.pair_steps) & ~state.done
     done = state.done | (t >= config.lifetime_steps)
     pair = state.pair + pair_end
-    start = state.start_poses[jnp.minimum(pair, config.n_pairs - 1)]
+    start = take(state.start_poses, pair)
     new = EnvState(
         pos=jnp.where(pair_end & ~done, start[:2], pos),
         heading=jnp.where(pair_end & ~done, start[2], heading),
@@ -169,7 +185,7 @@ def step(
         start_poses=state.start_poses,
         done=done,
     )
-    _, _, new_correct = _pair_values(new, params, config)
+    _, _, new_correct = _pair_values(new, params)
     new_phase = P.phase_of(
         new.k,
         new.pos[1],

@@ -15,6 +15,7 @@ All functions work on one robot; ``vmap`` them for a batch.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from hcce.world.config import RobotConfig
 
@@ -44,25 +45,31 @@ def wrap_angle(angle: jnp.ndarray) -> jnp.ndarray:
     return (angle + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-def wall_distances(pos: jnp.ndarray, walls: jnp.ndarray) -> jnp.ndarray:
-    """Distance from the point ``pos`` (2,) to each wall segment (S, 2, 2): shape (S,)."""
-    a, ab = walls[:, 0], walls[:, 1] - walls[:, 0]
-    ap = pos - a
-    s = jnp.clip(jnp.sum(ap * ab, -1) / jnp.sum(ab * ab, -1), 0.0, 1.0)
-    d = ap - s[:, None] * ab
-    return jnp.sqrt(jnp.sum(d * d, -1))
+def wall_distances_sq(pos: jnp.ndarray, walls: np.ndarray) -> jnp.ndarray:
+    """Squared distance from the point ``pos`` (2,) to each wall segment (S, 2, 2): (S,).
+
+    x and y are kept apart (no trailing axis of 2) so XLA:CPU vectorises it under ``vmap``.
+    """
+    walls = np.asarray(walls, np.float32)
+    ax, ay = walls[:, 0, 0], walls[:, 0, 1]
+    ex, ey = walls[:, 1, 0] - ax, walls[:, 1, 1] - ay
+    inv_len2 = (1.0 / (ex * ex + ey * ey)).astype(np.float32)
+    px, py = pos[0] - ax, pos[1] - ay
+    s = jnp.clip((px * ex + py * ey) * inv_len2, 0.0, 1.0)
+    dx, dy = px - s * ex, py - s * ey
+    return dx * dx + dy * dy
 
 
-def overlaps(pos: jnp.ndarray, walls: jnp.ndarray, robot: RobotConfig) -> jnp.ndarray:
+def overlaps(pos: jnp.ndarray, walls: np.ndarray, robot: RobotConfig) -> jnp.ndarray:
     """Whether a body centred at ``pos`` overlaps any wall (touching is allowed)."""
-    return jnp.any(wall_distances(pos, walls) < robot.radius)
+    return jnp.any(wall_distances_sq(pos, walls) < np.float32(robot.radius) ** 2)
 
 
 def move(
     pos: jnp.ndarray,
     heading: jnp.ndarray,
     action: jnp.ndarray,
-    walls: jnp.ndarray,
+    walls: np.ndarray,
     robot: RobotConfig,
 ) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
     """One step with collision: (position, heading, bumped).

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
-from hcce.world.env import DEFAULT_CONFIG, EnvState, reset, step
+from hcce.world.env import DEFAULT_CONFIG, EnvState, reset, step, take
 from hcce.world.maze import build_maze
 from hcce.world.robot import wrap_angle
 
@@ -46,9 +46,8 @@ def drive_to_arm(
 
 def oracle_side(state: EnvState, params: P.EnvParams, correct: bool = True) -> jax.Array:
     """The arm the current pair's strategy rewards (the cue side under `any`), or the other."""
-    p = jnp.minimum(state.pair, params.schedule.shape[-1] - 1)
-    cue = state.cue_sides[p]
-    side = P.correct_side(cue, params.schedule[p])
+    cue = take(state.cue_sides, state.pair)
+    side = P.correct_side(cue, take(params.schedule, state.pair))
     side = jnp.where(side == P.BOTH, cue, side)
     return side if correct else 1 - side
 

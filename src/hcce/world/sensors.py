@@ -7,7 +7,8 @@ counter-clockwise from the heading: 0 front, 1 front-left, 2 left, 3 back-left, 
 
 - distance: a ray from the sensor along its direction; ``clip(1 − d/range, 0, 1)`` with d the
   distance to the nearest wall hit (0 when nothing is hit within range). All 8 rays are cast
-  against all wall segments at once (one broadcast, no loop).
+  against all wall segments at once (one broadcast, no loop); ``ray_distances`` is the
+  kernel.
 - light: ``max(0, cos φ) / (1 + (d/d0)^2)``, clipped to [0, 1], with d and φ the distance and
   angle from the sensor (position and direction) to the source. Walls do not occlude light: the
   lamps sit on the stem walls, the reward sources on the far wall, both facing the inside.
@@ -19,6 +20,9 @@ Functions work on one robot; ``vmap`` them for a batch.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -27,62 +31,82 @@ SENSOR_ANGLES = np.arange(N_SENSORS, dtype=np.float32) * np.float32(np.pi / 4)
 MIRROR = (N_SENSORS - np.arange(N_SENSORS)) % N_SENSORS  # sensor i <-> sensor MIRROR[i]
 
 
-def sensor_frames(
-    pos: jnp.ndarray, heading: jnp.ndarray, radius: float
-) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Positions (8, 2) on the body surface and unit directions (8, 2) of the sensors."""
-    angles = heading + SENSOR_ANGLES
-    dirs = jnp.stack([jnp.cos(angles), jnp.sin(angles)], -1)
-    return pos + radius * dirs, dirs
+SENSOR_COS = np.cos(SENSOR_ANGLES).astype(np.float32)
+SENSOR_SIN = np.sin(SENSOR_ANGLES).astype(np.float32)
 
 
-def _cross(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+class Frames(NamedTuple):
+    """Sensor positions on the body surface and unit directions, split into x and y (8,) each.
+
+    Kept as separate x/y vectors rather than (8, 2) arrays: a trailing axis of 2 under ``vmap``
+    defeats XLA:CPU's vectorisation (measured: about 3x slower).
+    """
+
+    ox: jax.Array
+    oy: jax.Array
+    ux: jax.Array
+    uy: jax.Array
 
 
-def ray_distances(origins: jnp.ndarray, dirs: jnp.ndarray, walls: jnp.ndarray) -> jnp.ndarray:
-    """Distance along each ray (R, 2)+(R, 2) to its first wall (S, 2, 2) hit; inf if none."""
-    p = walls[None, :, 0]  # (1, S, 2)
-    e = walls[None, :, 1] - walls[None, :, 0]
-    u = dirs[:, None]  # (R, 1, 2)
-    w = p - origins[:, None]  # (R, S, 2)
-    denom = _cross(u, e)
+def sensor_frames(pos: jax.Array, heading: jax.Array, radius: float) -> Frames:
+    """The 8 sensor frames; one cos/sin per robot, the fixed sensor angles rotate it."""
+    c, s = jnp.cos(heading), jnp.sin(heading)
+    ux = c * SENSOR_COS - s * SENSOR_SIN
+    uy = s * SENSOR_COS + c * SENSOR_SIN
+    return Frames(pos[0] + radius * ux, pos[1] + radius * uy, ux, uy)
+
+
+def ray_distances(frames: Frames, walls: np.ndarray) -> jax.Array:
+    """Distance along each ray to its first wall (S, 2, 2) hit, (8,); inf if none.
+
+    Ray ``o + t·u`` meets segment ``a + s·e`` where ``t = (w×e)/(u×e)``, ``s = (w×u)/(u×e)``,
+    ``w = a − o``. Walls on the leading axis so the min runs over a major axis.
+    """
+    walls = np.asarray(walls, np.float32)
+    ax, ay = walls[:, 0, 0, None], walls[:, 0, 1, None]  # (S, 1)
+    ex, ey = walls[:, 1, 0, None] - ax, walls[:, 1, 1, None] - ay
+    wx, wy = ax - frames.ox, ay - frames.oy  # (S, 8)
+    denom = frames.ux * ey - frames.uy * ex
     parallel = jnp.abs(denom) < 1e-12
-    safe = jnp.where(parallel, 1.0, denom)
-    t = _cross(w, e) / safe  # distance along the ray (u is a unit vector)
-    s = _cross(w, u) / safe  # position along the segment, in [0, 1] when hit
+    inv = 1.0 / jnp.where(parallel, 1.0, denom)
+    t = (wx * ey - wy * ex) * inv  # distance along the ray (u is a unit vector)
+    s = (wx * frames.uy - wy * frames.ux) * inv  # position along the segment
     # The sensor is on the body surface, which may touch a wall: accept t a hair below 0.
     hit = ~parallel & (t >= -1e-6) & (s >= 0.0) & (s <= 1.0)
-    return jnp.min(jnp.where(hit, jnp.maximum(t, 0.0), jnp.inf), axis=1)
+    return jnp.min(jnp.where(hit, jnp.maximum(t, 0.0), jnp.inf), axis=0)
 
 
 def distance_readings(
-    pos: jnp.ndarray, heading: jnp.ndarray, walls: jnp.ndarray, radius: float, sensing_range: float
-) -> jnp.ndarray:
+    pos: jax.Array,
+    heading: jax.Array,
+    walls: np.ndarray,
+    radius: float,
+    sensing_range: float,
+    frames: Frames | None = None,
+) -> jax.Array:
     """The 8 distance readings ``clip(1 − d/range, 0, 1)`` (no noise)."""
-    origins, dirs = sensor_frames(pos, heading, radius)
-    d = ray_distances(origins, dirs, walls)
+    frames = sensor_frames(pos, heading, radius) if frames is None else frames
+    d = ray_distances(frames, walls)
     return jnp.clip(1.0 - d / sensing_range, 0.0, 1.0)
 
 
-def light_law(
-    origins: jnp.ndarray, dirs: jnp.ndarray, source: jnp.ndarray, d0: float
-) -> jnp.ndarray:
+def light_law(frames: Frames, source: jax.Array, d0: float) -> jax.Array:
     """``max(0, cos φ) / (1 + (d/d0)^2)`` clipped to [0, 1], per sensor (no noise)."""
-    vec = source - origins
-    d = jnp.sqrt(jnp.sum(vec * vec, -1))
-    cos_phi = jnp.sum(dirs * vec, -1) / jnp.maximum(d, 1e-9)
-    return jnp.clip(jnp.maximum(cos_phi, 0.0) / (1.0 + (d / d0) ** 2), 0.0, 1.0)
+    vx, vy = source[0] - frames.ox, source[1] - frames.oy
+    d2 = vx * vx + vy * vy
+    cos_phi = (frames.ux * vx + frames.uy * vy) * jax.lax.rsqrt(jnp.maximum(d2, 1e-18))
+    return jnp.clip(jnp.maximum(cos_phi, 0.0) / (1.0 + d2 / (d0 * d0)), 0.0, 1.0)
 
 
 def source_readings(
-    pos: jnp.ndarray,
-    heading: jnp.ndarray,
-    source: jnp.ndarray,
-    active: jnp.ndarray,
+    pos: jax.Array,
+    heading: jax.Array,
+    source: jax.Array,
+    active: jax.Array,
     radius: float,
     d0: float,
-) -> jnp.ndarray:
-    """Light (or reward) readings from ``source``; all 0 unless ``active`` (no noise)."""
-    origins, dirs = sensor_frames(pos, heading, radius)
-    return jnp.where(active, light_law(origins, dirs, source, d0), 0.0)
+    frames: Frames | None = None,
+) -> jax.Array:
+    """Light (or reward) readings from ``source`` (2,); all 0 unless ``active`` (no noise)."""
+    frames = sensor_frames(pos, heading, radius) if frames is None else frames
+    return jnp.where(active, light_law(frames, source, d0), 0.0)

@@ -1,0 +1,114 @@
+"""Benchmark of the robot world (DESIGN §2, §9): world robot-steps/s, batched vs. one by one.
+
+Measures, in one run and side by side:
+
+- the batched functional env (``step_batch`` inside ``lax.scan``, one jitted chunk) at B = 1
+  and B = 1024 robots, driven by a Braitenberg wall-avoider so the robots move and bump, with
+  one key shared by the batch (common random numbers, as the closed loop runs it) and, at the
+  largest B, with one key per robot;
+- a per-robot Python loop: one robot stepped at a time through the jitted single-robot step.
+
+It prints robot-steps/s and the ratio of the batched rate to the loop's. ``quick=True`` uses
+tiny sizes (a smoke test). Compile time is excluded (each function is run once first).
+"""
+
+from __future__ import annotations
+
+import time
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from rich.console import Console
+from rich.table import Table
+
+from hcce.world import protocol as P
+from hcce.world.config import WorldConfig
+from hcce.world.env import reset, reset_batch, step, step_batch
+from hcce.world.scripted import braitenberg_policy
+
+
+@partial(jax.jit, static_argnames=("config", "steps", "per_robot_keys"))
+def _batched_chunk(key, params, config: WorldConfig, steps: int, per_robot_keys: bool):
+    batch = params.schedule.shape[0]
+    keys = jax.random.split(key, batch) if per_robot_keys else key
+    obs, state = reset_batch(keys, params, config)
+    policy = braitenberg_policy(config)
+
+    def body(carry, t):
+        obs, state = carry
+        if per_robot_keys:
+            k = jax.vmap(P.step_key, in_axes=(0, None))(keys, t)
+        else:
+            k = P.step_key(key, t)
+        obs, state, reward, _, _ = step_batch(k, state, policy(obs, state), params, config)
+        return (obs, state), reward
+
+    (obs, state), rewards = jax.lax.scan(body, (obs, state), jnp.arange(steps))
+    return obs, state.bumps, rewards.sum()
+
+
+@partial(jax.jit, static_argnames="config")
+def _single_step(key, t, obs, state, params, config: WorldConfig):
+    action = braitenberg_policy(config)(obs, state)
+    return step(P.step_key(key, t), state, action, params, config)[:2]
+
+
+def _time(fn, repeats: int) -> float:
+    jax.block_until_ready(fn())  # compile + warm up
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def measure(
+    batch_sizes: tuple[int, ...], steps: int, loop_steps: int, repeats: int = 3
+) -> dict[str, float]:
+    """Robot-steps/s per configuration; keys ``B=<n>``, ``B=<n> own keys``, ``loop``."""
+    config = WorldConfig()
+    key = jax.random.key(0)
+    rates: dict[str, float] = {}
+    for b in batch_sizes:
+        params = P.make_params(config, "ss", batch=b)
+        seconds = _time(lambda p=params: _batched_chunk(key, p, config, steps, False), repeats)
+        rates[f"B={b}"] = b * steps / seconds
+    b = max(batch_sizes)
+    params = P.make_params(config, "ss", batch=b)
+    seconds = _time(lambda: _batched_chunk(key, params, config, steps, True), repeats)
+    rates[f"B={b} own keys"] = b * steps / seconds
+
+    one = P.make_params(config, "ss")
+    obs0, state0 = jax.jit(reset, static_argnames="config")(key, one, config)
+
+    def loop():
+        obs, state = obs0, state0
+        for t in range(loop_steps):
+            obs, state = _single_step(key, t, obs, state, one, config)
+        return obs
+
+    rates["loop"] = loop_steps / _time(loop, 1)
+    return rates
+
+
+def run(quick: bool = False, console: Console | None = None) -> dict[str, float]:
+    """Print world robot-steps/s for B = 1 and B = 1024 and the ratio to a per-robot loop."""
+    console = console or Console()
+    if quick:
+        rates = measure(batch_sizes=(1, 8), steps=20, loop_steps=10, repeats=1)
+    else:
+        rates = measure(batch_sizes=(1, 1024), steps=2400, loop_steps=400)
+    table = Table(title=f"hcce.world step, {jax.devices()[0].platform}, {len(jax.devices())} dev")
+    table.add_column("configuration")
+    table.add_column("robot-steps/s", justify="right")
+    table.add_column("× loop", justify="right")
+    for name, rate in rates.items():
+        table.add_row(name, f"{rate:,.0f}", f"{rate / rates['loop']:,.1f}")
+    console.print(table)
+    console.print(
+        "batched: step_batch in lax.scan, one key shared by the batch unless 'own keys'; "
+        "loop: one robot at a time through the jitted single-robot step"
+    )
+    return rates
