@@ -118,6 +118,7 @@ def test_bad_structure_names_the_culprit(specs: list, match: str) -> None:
         ),
         (lambda: coevo.ps("A", 3, 0), HierarchyError, "genome_length must be an int >= 1"),
         (lambda: coevo.cg("G", 3, []), HierarchyError, "CG species 'G' has no members"),
+        (lambda: coevo.cg("G", 3, "AB"), HierarchyError, "members must be a sequence of names"),
         (lambda: coevo.cg("G", 3, ["A", "A"]), HierarchyError, "lists member 'A' twice"),
         (lambda: coevo.ps("A", 3, 2, frozen="one"), SeedError, "frozen species 'A' has no source"),
         (lambda: coevo.ps("A", 3, 2, frozen="all"), HierarchyError, "frozen must be None"),

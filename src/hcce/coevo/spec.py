@@ -102,6 +102,10 @@ class SpeciesSpec:
             )
         if not isinstance(self.operators, Operators):
             raise HierarchyError(f"species {self.name!r}: operators must be an Operators")
+        if isinstance(self.members, str):
+            raise HierarchyError(
+                f"species {self.name!r}: members must be a sequence of names, not a string"
+            )
         set_(self, "members", tuple(self.members))
         set_(self, "fitness", _task_map(self.fitness, "fitness", self.name))
         set_(self, "secondary", _task_map(self.secondary, "secondary", self.name))
