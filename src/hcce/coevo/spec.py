@@ -215,7 +215,7 @@ def ps(name: str, size: int | None, genome_length: int, **kwargs: object) -> Spe
 
 def cg(name: str, size: int | None, members: Sequence[str], **kwargs: object) -> SpeciesSpec:
     """A CG species (shorthand)."""
-    return SpeciesSpec(name, "cg", size, members=tuple(members), **kwargs)  # type: ignore[arg-type]
+    return SpeciesSpec(name, "cg", size, members=members, **kwargs)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, eq=False)
