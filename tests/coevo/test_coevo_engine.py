@@ -172,3 +172,15 @@ def test_champion_ranks_by_the_mean_over_lifetimes_not_one_draw() -> None:
     assert champ.ids == {"top": 1, "A": 1}
     np.testing.assert_allclose(champ.candidate_scores, [1 / 3, 0.5])
     np.testing.assert_allclose(champ.lifetime_scores, [0.5, 0.5, 0.5])
+
+
+def test_declaration_order_changes_nothing() -> None:
+    """RNG branches are by species name, so reordering the declaration gives the same run."""
+    evaluate = separable_evaluator(separable_targets(DIMS, 1), jitter=0.05)
+    a = coevo.make_engine(toy_species(12, 10, 9))
+    b = coevo.make_engine(list(reversed(toy_species(12, 10, 9))))
+    sa, la = coevo.run(a, coevo.init(a, 2), evaluate, 4)
+    sb, lb = coevo.run(b, coevo.init(b, 2), evaluate, 4)
+    assert la == lb
+    for name in sa.populations:
+        np.testing.assert_array_equal(sa.populations[name], sb.populations[name])
