@@ -53,8 +53,8 @@ def plot_paths(
         paths = [paths]
     paths = [np.asarray(p, float).reshape(-1, 2) for p in paths]
     n = len(paths)
-    cues = [_side_index(s) for s in (cue_sides or [None] * n)]
-    rewards = [_side_index(s) for s in (reward_sides or [None] * n)]
+    cues = [_side_index(s) for s in ([None] * n if cue_sides is None else cue_sides)]
+    rewards = [_side_index(s) for s in ([None] * n if reward_sides is None else reward_sides)]
     if len(cues) != n or len(rewards) != n:
         raise ValueError(f"need one cue side and one reward side per path ({n} paths)")
 

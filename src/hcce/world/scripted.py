@@ -80,11 +80,13 @@ def rollout(
     config: WorldConfig = DEFAULT_CONFIG,
     steps: int | None = None,
 ) -> tuple[EnvState, dict[str, jax.Array]]:
-    """Run one robot for ``steps`` (default a whole lifetime): (final state, stacked infos).
+    """Run one robot for ``steps`` (default a whole lifetime): (final state, trace).
 
-    Step ``t`` uses :func:`~hcce.world.protocol.step_key` ``(lifetime_key, t)``, the same keys
-    the Gymnasium env uses. Jit it with ``static_argnames=("policy", "config", "steps")`` or
-    inside a closure; ``vmap`` it over robots.
+    The trace stacks each step's ``info`` plus ``"obs"``, the observation the policy read at
+    that step, and ``"action"``, the action it chose. Step ``t`` uses
+    :func:`~hcce.world.protocol.step_key` ``(lifetime_key, t)``, the same keys the Gymnasium
+    env uses. Jit it inside a function that builds the policy (so traced params stay traced);
+    ``vmap`` it over robots.
     """
     steps = config.lifetime_steps if steps is None else steps
     obs, state = reset(lifetime_key, params, config)
@@ -92,8 +94,10 @@ def rollout(
     def body(carry, t):
         obs, state = carry
         action = policy(obs, state)
-        obs, state, _, _, info = step(P.step_key(lifetime_key, t), state, action, params, config)
-        return (obs, state), info
+        new_obs, state, _, _, info = step(
+            P.step_key(lifetime_key, t), state, action, params, config
+        )
+        return (new_obs, state), {**info, "obs": obs, "action": action}
 
     (_, state), infos = jax.lax.scan(body, (obs, state), jnp.arange(steps))
     return state, infos
