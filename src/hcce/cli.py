@@ -26,6 +26,7 @@ console = Console()
 BENCHMARKS = {
     "network": "hcce.bench.network",
     "world": "hcce.bench.world",
+    "coevo": "hcce.coevo.bench",
 }
 
 
