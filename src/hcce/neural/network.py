@@ -145,22 +145,27 @@ def readout_weights(spec: NetworkSpec) -> np.ndarray:
     )
 
 
-def motor_command(params: NetworkParams, state: NetworkState, lesion=None) -> jax.Array:
+def motor_from_activity(spec: NetworkSpec, a_e: jax.Array) -> jax.Array:
     """Wheel speeds ``[B, 2]`` (left, right) in m/s from the motor agent's E outputs (§3.5).
 
     ``push_pull``: ``v = v_max (mean(a_fwd) - mean(a_bwd))`` per side, so an idle network
     stops; ``mean``: ``v = v_max (2 mean(a_side) - 1)``.
     """
-    spec = params.spec
     groups = readout_weights(spec)
-    index = [a.name for a in spec.agents].index(spec.motor)
-    a_e = state.activations[spec.motor][0]
-    if lesion is not None:
-        a_e = a_e * (1 - lesion[..., index, None])
     v_max = spec.config.v_max
     if spec.config.readout == "push_pull":
         return v_max * a_e @ jnp.asarray(groups[:, 0] - groups[:, 1], a_e.dtype).T
     return v_max * (2 * a_e @ jnp.asarray(groups[:, 2], a_e.dtype).T - 1)
+
+
+def motor_command(params: NetworkParams, state: NetworkState, lesion=None) -> jax.Array:
+    """Wheel speeds ``[B, 2]`` from the motor agent's E outputs (0 where it is silenced)."""
+    spec = params.spec
+    index = [a.name for a in spec.agents].index(spec.motor)
+    a_e = state.activations[spec.motor][0]
+    if lesion is not None:
+        a_e = a_e * (1 - lesion[..., index, None])
+    return motor_from_activity(spec, a_e)
 
 
 def simulate(

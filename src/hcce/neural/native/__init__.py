@@ -1,0 +1,41 @@
+"""The native CPU brain step: a C++ XLA FFI kernel, compiled on first use (DESIGN §9–§10).
+
+``load()`` compiles ``brain_step.cc`` with the machine's g++ against the XLA FFI headers that
+ship in jaxlib, caches the shared library, and registers it as an FFI target. Where no
+compiler is found (or ``HCCE_NATIVE=0``), ``available()`` says why and the pure-JAX step
+(``hcce.neural.network``) is used instead; both match ``hcce.neural.reference``.
+"""
+
+from hcce.neural.native.build import NativeUnavailable, available, load
+from hcce.neural.native.step import (
+    LaneLayout,
+    NativeParams,
+    NativeState,
+    lane_layout,
+    native_init,
+    native_motor,
+    native_outputs,
+    native_params,
+    native_simulate,
+    native_step,
+    to_native_state,
+    to_network_state,
+)
+
+__all__ = [
+    "LaneLayout",
+    "NativeParams",
+    "NativeState",
+    "NativeUnavailable",
+    "available",
+    "lane_layout",
+    "load",
+    "native_init",
+    "native_motor",
+    "native_outputs",
+    "native_params",
+    "native_simulate",
+    "native_step",
+    "to_native_state",
+    "to_network_state",
+]

@@ -1,0 +1,124 @@
+"""Compile, cache and register the C++ brain-step kernel (``brain_step.cc``).
+
+The library is built once per (source, flags, jaxlib version) into ``$HCCE_CACHE_DIR`` (default
+``~/.cache/hcce``), written to a temporary name and renamed, so concurrent processes (test
+workers, Ray actors) never load a half-written file. ``-march=native``: the cache key includes
+the machine's CPU flags, and results are bit-identical per instruction set (DESIGN §8).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import jax
+import jaxlib
+
+TARGET = "hcce_brain_step"
+FLAGS = ("-O3", "-march=native", "-ffast-math", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
+
+
+class NativeUnavailable(RuntimeError):
+    """The native kernel cannot be used here; the message says why."""
+
+
+_state: dict[str, object] = {}
+
+
+def _cpu_flags() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                return line
+    except OSError:
+        pass
+    return ""
+
+
+def native_lanes(cpu_flags: str) -> int:
+    """Assemblies per SIMD vector: one float32 register of the widest unit the CPU has."""
+    words = set(cpu_flags.split())
+    if "avx512f" in words:
+        return 16
+    if "avx2" in words:
+        return 8
+    return 4
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("HCCE_CACHE_DIR") or Path.home() / ".cache" / "hcce"
+    return Path(root) / "native"
+
+
+def _compile(source: Path, out: Path, compiler: str) -> None:
+    include = jax.ffi.include_dir()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
+    os.close(fd)
+    lanes = native_lanes(_cpu_flags())
+    cmd = [compiler, *FLAGS, f"-DHCCE_LANES={lanes}", "-isystem", include, str(source), "-o", tmp]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+            raise NativeUnavailable(f"compiling the native kernel failed: {last}")
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def load() -> ctypes.CDLL:
+    """Build (if needed), load and register the kernel; raises :class:`NativeUnavailable`."""
+    if "lib" in _state:
+        return _state["lib"]  # type: ignore[return-value]
+    if "error" in _state:
+        raise NativeUnavailable(str(_state["error"]))
+    try:
+        if os.environ.get("HCCE_NATIVE", "1") == "0":
+            raise NativeUnavailable("disabled by HCCE_NATIVE=0")
+        compiler = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+        if compiler is None:
+            raise NativeUnavailable("no C++ compiler (g++) found")
+        with resources.as_file(resources.files(__package__) / "brain_step.cc") as source:
+            text = source.read_bytes()
+            key = hashlib.sha256(
+                b"\0".join(
+                    [
+                        text,
+                        " ".join(FLAGS).encode(),
+                        jaxlib.__version__.encode(),
+                        _cpu_flags().encode(),
+                    ]
+                )
+            ).hexdigest()[:16]
+            path = cache_dir() / f"hcce_brain_{key}.so"
+            if not path.exists():
+                _compile(source, path, compiler)
+        lib = ctypes.cdll.LoadLibrary(str(path))
+        jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.HcceBrainStep), platform="cpu")
+    except (NativeUnavailable, OSError) as exc:
+        _state["error"] = exc if isinstance(exc, NativeUnavailable) else f"{exc}"
+        raise NativeUnavailable(str(_state["error"])) from None
+    _state["lib"] = lib
+    return lib
+
+
+def lanes() -> int:
+    """Lane width of the loaded kernel (assemblies per SIMD vector)."""
+    return int(load().hcce_brain_lanes())
+
+
+def available() -> tuple[bool, str]:
+    """Whether the native kernel can run on this machine, and if not, why."""
+    try:
+        load()
+    except NativeUnavailable as exc:
+        return False, str(exc)
+    return True, "native kernel loaded"

@@ -1,0 +1,106 @@
+"""The native C++ brain step (XLA FFI) against the pure-JAX step and the NumPy reference.
+
+Skipped, with the reason, only where the kernel cannot be built (no C++ compiler)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from neural_cases import SMALL, assert_state_matches, one, random_genomes, random_state
+from neural_cases import to_reference_state as to_ref
+
+from hcce.neural import reference
+from hcce.neural.native import (
+    available,
+    native_init,
+    native_motor,
+    native_params,
+    native_simulate,
+    native_step,
+    to_native_state,
+    to_network_state,
+)
+from hcce.neural.network import init_state, motor_command, simulate, step
+from hcce.neural.params import build_params
+
+OK, WHY = available()
+pytestmark = pytest.mark.skipif(not OK, reason=f"native kernel unavailable: {WHY}")
+B = 21  # not a multiple of any lane width: the last group is padded
+
+
+def _setup(seed, radius=None, b=B):
+    rng = np.random.default_rng(seed)
+    radii = None if radius is None else np.full(b, radius)
+    genomes = random_genomes(SMALL, b, rng, rule=np.arange(b) % 10, radius=radii)
+    params = build_params(SMALL, genomes)
+    return rng, genomes, params, native_params(params)
+
+
+@pytest.mark.parametrize("radius", [None, 0.0, 1.0], ids=["random", "zero", "max"])
+def test_one_step_matches_jax_and_reference(radius) -> None:
+    rng, genomes, params, nparams = _setup(10, radius)
+    state = random_state(params, rng)
+    sensors = jnp.asarray(rng.random((B, SMALL.n_sensor_inputs)), jnp.float32)
+    lesion = jnp.asarray(rng.random((B, 2)) < 0.3, jnp.float32)
+    fast = to_network_state(
+        nparams, jax.jit(native_step)(nparams, to_native_state(nparams, state), sensors, lesion)
+    )
+    jax_state = step(params, state, sensors, lesion)
+    for b in range(B):
+        net = reference.build(SMALL, one(genomes, b))
+        ref = reference.step(net, to_ref(net, state, b), np.asarray(sensors[b]), lesion[b])
+        assert_state_matches(net, ref, fast, b, rtol=1e-5, atol=1e-6)
+    for name in ("P", "M"):
+        for a, n in zip(jax_state.activations[name], fast.activations[name], strict=True):
+            np.testing.assert_allclose(a, n, rtol=1e-5, atol=1e-6)
+
+
+def test_lifetime_matches_the_jax_path() -> None:
+    rng, _, params, nparams = _setup(11)
+    seq = jnp.asarray(rng.random((200, B, SMALL.n_sensor_inputs)), jnp.float32)
+    final_jax, motors_jax = jax.jit(simulate)(params, init_state(params), seq)
+    final_nat, motors_nat = jax.jit(native_simulate)(nparams, native_init(nparams, params), seq)
+    np.testing.assert_allclose(motors_nat, motors_jax, rtol=1e-4, atol=1e-5)
+    assert np.abs(np.asarray(motors_jax)).max() > 1e-3  # the motors did something
+    back = to_network_state(nparams, final_nat)
+    for name in ("P", "M"):
+        for s, (w_jax, w_nat) in enumerate(
+            zip(final_jax.weights[name], back.weights[name], strict=True)
+        ):
+            live = np.asarray(params.agents[name].coef[s]) != 0
+            np.testing.assert_allclose(np.asarray(w_nat)[live], np.asarray(w_jax)[live], 1e-4, 1e-5)
+
+
+def test_layout_round_trip_and_motor() -> None:
+    rng, _, params, nparams = _setup(12)
+    state = random_state(params, rng)
+    back = to_network_state(nparams, to_native_state(nparams, state))
+    for name in ("P", "M"):
+        for a, b in zip(state.activations[name], back.activations[name], strict=True):
+            np.testing.assert_array_equal(a, b)
+        for a, b in zip(state.weights[name], back.weights[name], strict=True):
+            np.testing.assert_array_equal(a, b)
+    lesion = jnp.asarray(rng.random((B, 2)) < 0.5, jnp.float32)
+    np.testing.assert_allclose(
+        native_motor(nparams, to_native_state(nparams, state), lesion),
+        motor_command(params, state, lesion),
+        rtol=1e-6,
+    )
+
+
+def test_learning_off_and_no_recompilation() -> None:
+    rng, _, params, nparams = _setup(13)
+    nstate = to_native_state(nparams, random_state(params, rng))
+    sensors = jnp.asarray(rng.random((B, SMALL.n_sensor_inputs)), jnp.float32)
+    fixed = jax.jit(native_step, static_argnames="learn")(nparams, nstate, sensors, learn=False)
+    np.testing.assert_array_equal(fixed.weights, nstate.weights)
+    fn = jax.jit(native_simulate)
+    seq = jnp.asarray(rng.random((3, B, SMALL.n_sensor_inputs)), jnp.float32)
+    sizes = []
+    for seed in (14, 15):
+        _, _, p, n = _setup(seed)
+        jax.block_until_ready(fn(n, native_init(n, p), seq))
+        sizes.append(fn._cache_size())
+    assert sizes[0] == sizes[1]
