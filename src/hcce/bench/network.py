@@ -1,8 +1,9 @@
 """Benchmark of the batched network step (``hcce bench network``), DESIGN §9.
 
 Times a lifetime chunk of the stage-2 network (DESIGN §7 grids) as one jitted ``lax.scan``
-for B = 1, 64, 256 assemblies, with weights fixed and with plasticity, on one XLA host device
-and split over two, and the plain NumPy reference (``hcce.neural.reference``) in the same run.
+for B = 1, 64, 256 assemblies, with weights fixed and with plasticity: the pure-JAX path on one
+XLA host device and split over two, the native C++ kernel (``hcce.neural.native``) on one and
+two threads, and the plain NumPy reference (``hcce.neural.reference``), all in one run.
 Prints assembly-steps/s, dense synapse-updates/s, and the ratios side by side.
 """
 
@@ -20,6 +21,7 @@ from rich.table import Table
 from hcce.bench.models import stage2_spec, tiny_spec
 from hcce.bench.timing import best_time, rate_for
 from hcce.neural import reference
+from hcce.neural.native import available, native_init, native_params, native_simulate
 from hcce.neural.network import init_state, simulate
 from hcce.neural.params import build_params
 from hcce.neural.spec import NetworkSpec
@@ -29,8 +31,9 @@ from hcce.neural.spec import NetworkSpec
 class Result:
     batch: int
     learn: bool
-    devices: int
+    devices: int  # XLA host devices (JAX path) or kernel threads (native path)
     steps_per_s: float  # assembly-steps per second
+    path: str = "jax"
 
 
 def random_genomes(spec: NetworkSpec, batch: int, seed: int = 0) -> dict[str, np.ndarray]:
@@ -59,6 +62,18 @@ def time_network(spec: NetworkSpec, batch: int, steps: int, learn: bool, devices
     return Result(batch, learn, devices, batch * steps / best_time(run))
 
 
+def time_native(spec: NetworkSpec, batch: int, steps: int, learn: bool, threads: int) -> Result:
+    params = build_params(spec, random_genomes(spec, batch))
+    nparams = native_params(params)
+    nstate = native_init(nparams, params)
+    rng = np.random.default_rng(1)
+    sensors = jnp.asarray(rng.random((steps, batch, spec.n_sensor_inputs)), jnp.float32)
+    fn = jax.jit(native_simulate, static_argnames=("learn", "threads"))
+    run = lambda: fn(nparams, nstate, sensors, learn=learn, threads=threads)  # noqa: E731
+    jax.block_until_ready(run())  # compile
+    return Result(batch, learn, threads, batch * steps / best_time(run), "native")
+
+
 def time_reference(spec: NetworkSpec, min_seconds: float) -> float:
     """Assembly-steps/s of the NumPy reference, one assembly stepped in Python loops."""
     genomes = {k: v[0] for k, v in random_genomes(spec, 1).items()}
@@ -72,7 +87,7 @@ def time_reference(spec: NetworkSpec, min_seconds: float) -> float:
     return rate_for(one_step, min_seconds)
 
 
-def measure(quick: bool) -> tuple[NetworkSpec, list[Result], float]:
+def measure(quick: bool) -> tuple[NetworkSpec, list[Result], float, str]:
     spec = tiny_spec() if quick else stage2_spec()
     batches = (1, 4) if quick else (1, 64, 256)
     steps = 5 if quick else 200
@@ -83,19 +98,29 @@ def measure(quick: bool) -> tuple[NetworkSpec, list[Result], float]:
             for devices in range(1, n_dev + 1):
                 if batch % devices == 0 and (devices == 1 or batch > 1):
                     results.append(time_network(spec, batch, steps, learn, devices))
-    return spec, results, time_reference(spec, 0.05 if quick else 2.0)
+    native_ok, why = available()
+    if native_ok:
+        for batch in batches + ((64, 512) if not quick else ()):
+            for learn in (False, True):
+                for threads in (1, 2):
+                    results.append(time_native(spec, batch, steps, learn, threads))
+    return spec, results, time_reference(spec, 0.05 if quick else 2.0), why
 
 
 def run(quick: bool = False, console: Console | None = None) -> list[Result]:
     console = console or Console()
-    spec, results, ref_rate = measure(quick)
+    spec, results, ref_rate, native_status = measure(quick)
     synapses = spec.n_synapses
     table = Table(title=f"network step, {len(spec.agents)} agents, {synapses} dense synapses")
-    for col in ("B", "plasticity", "devices", "assembly-steps/s", "synapse-updates/s", "x ref"):
+    columns = ("path", "B", "plasticity", "devices/threads", "assembly-steps/s")
+    for col in (*columns, "synapse-updates/s", "x ref"):
         table.add_column(col, justify="right")
-    table.add_row("1", "on", "NumPy ref", f"{ref_rate:,.0f}", f"{ref_rate * synapses:.3g}", "1")
+    table.add_row(
+        "NumPy ref", "1", "on", "1", f"{ref_rate:,.0f}", f"{ref_rate * synapses:.3g}", "1"
+    )
     for r in results:
         table.add_row(
+            r.path,
             str(r.batch),
             "on" if r.learn else "off",
             str(r.devices),
@@ -104,14 +129,16 @@ def run(quick: bool = False, console: Console | None = None) -> list[Result]:
             f"{r.steps_per_s / ref_rate:,.0f}",
         )
     console.print(table)
-    by_key = {(r.batch, r.learn, r.devices): r.steps_per_s for r in results}
-    for (batch, learn, devices), rate in by_key.items():
-        if devices == 2 and (batch, learn, 1) in by_key:
-            ratio = rate / by_key[(batch, learn, 1)]
-            console.print(
-                f"B={batch} plasticity {'on' if learn else 'off'}: 2 devices / 1 = {ratio:.2f}"
-            )
-        if learn and (batch, False, devices) in by_key:
-            ratio = by_key[(batch, False, devices)] / rate
-            console.print(f"B={batch} devices={devices}: fixed / plastic = {ratio:.2f}")
+    console.print(f"native kernel: {native_status}")
+    by_key = {(r.path, r.batch, r.learn, r.devices): r.steps_per_s for r in results}
+    for (path, batch, learn, devices), rate in by_key.items():
+        what = f"{path} B={batch} plasticity {'on' if learn else 'off'}"
+        if devices == 2 and (path, batch, learn, 1) in by_key:
+            console.print(f"{what}: 2 devices / 1 = {rate / by_key[(path, batch, learn, 1)]:.2f}")
+        if learn and (path, batch, False, devices) in by_key:
+            ratio = by_key[(path, batch, False, devices)] / rate
+            console.print(f"{path} B={batch} devices={devices}: fixed / plastic = {ratio:.2f}")
+        if path == "native" and learn and ("jax", batch, True, devices) in by_key:
+            ratio = rate / by_key[("jax", batch, True, devices)]
+            console.print(f"B={batch} plastic, {devices} device(s): native / jax = {ratio:.2f}")
     return results

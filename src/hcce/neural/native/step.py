@@ -245,14 +245,20 @@ def native_motor(nparams: NativeParams, nstate: NativeState, lesion=None) -> jax
 
 
 def native_simulate(
-    nparams: NativeParams, nstate: NativeState, sensor_seq, lesion=None, *, learn: bool = True
+    nparams: NativeParams,
+    nstate: NativeState,
+    sensor_seq,
+    lesion=None,
+    *,
+    learn: bool = True,
+    threads: int | None = None,
 ):
     """``lax.scan`` of :func:`native_step` over ``sensor_seq [T, B, n]``; returns the final
     state and the motor commands ``[T, B, 2]``, as :func:`hcce.neural.network.simulate`."""
     has_motor = nparams.spec.motor is not None
 
     def body(st, sensors):
-        st = native_step(nparams, st, sensors, lesion, learn=learn)
+        st = native_step(nparams, st, sensors, lesion, learn=learn, threads=threads)
         out = native_motor(nparams, st, lesion) if has_motor else jnp.zeros(0)
         return st, out
 
