@@ -1,0 +1,65 @@
+"""Brain backends: the pure-JAX network step or the native C++ kernel, behind one interface.
+
+Both implement DESIGN §3 and agree with ``hcce.neural.reference`` to a tolerance (not bit for
+bit, DESIGN §8): a run records which one it used. ``auto`` picks the native kernel on CPU
+where it could be built, the JAX step on GPUs and wherever it could not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+
+from hcce.neural import native
+from hcce.neural.network import init_state, motor_command
+from hcce.neural.network import step as jax_step
+from hcce.neural.params import NetworkParams
+
+BACKENDS = ("jax", "native")
+
+
+@dataclass(frozen=True)
+class BrainOps:
+    """Pure functions of one backend. ``prepare`` runs inside jit, once per rollout."""
+
+    prepare: Callable[[NetworkParams], Any]
+    init: Callable[[Any, NetworkParams], Any]
+    step: Callable[..., Any]  # (prepared, state, sensors [B, n], lesion [B, A]) -> state
+    motor: Callable[..., jax.Array]  # (prepared, state, lesion) -> [B, 2]
+    excitatory: Callable[[Any, Any, str], jax.Array]  # (prepared, state, agent) -> [B, n_E]
+
+
+JAX_OPS = BrainOps(
+    prepare=lambda params: params,
+    init=lambda prepared, params: init_state(params),
+    step=lambda p, s, x, lesion: jax_step(p, s, x, lesion),
+    motor=motor_command,
+    excitatory=lambda p, s, agent: s.activations[agent][0],
+)
+
+NATIVE_OPS = BrainOps(
+    prepare=native.native_params,
+    init=native.native_init,
+    step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion),
+    motor=native.native_motor,
+    excitatory=native.native_outputs,
+)
+
+
+def resolve_backend(name: str = "auto") -> str:
+    """``auto`` -> ``native`` on CPU where the kernel loads, else ``jax``."""
+    if name not in (*BACKENDS, "auto"):
+        raise ValueError(f"unknown brain backend {name!r}; choose auto, jax or native")
+    if name == "auto":
+        on_cpu = jax.default_backend() == "cpu"
+        return "native" if on_cpu and native.available()[0] else "jax"
+    if name == "native":
+        native.load()  # raises NativeUnavailable with the reason
+    return name
+
+
+def brain_ops(name: str) -> BrainOps:
+    return {"jax": JAX_OPS, "native": NATIVE_OPS}[name]

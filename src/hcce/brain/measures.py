@@ -1,0 +1,312 @@
+"""The measures of a closed-loop lifetime (DESIGN §5), reduced on the fly: eq. (3)–(6), progress.
+
+One accumulator per assembly, updated once per step inside the rollout's ``lax.scan`` (``vmap``
+it over assemblies), so memory is fixed whatever the number of steps: per measured agent two
+state sums ``[2, N]`` and counts, E_c's per-pair buffer, and ``[2·T]`` per-pair outcomes.
+
+- eq. (3) ``E_tr = R_left · R_right · (1 − sqrt(B / (2·T·M)))^3``;
+- eq. (4)–(6) ``E = (v_u/m_u + v_v/m_v) · min(Σ_{p^u>p^v}(p^u − p^v), Σ_{p^v>p^u}(p^v − p^u))
+  / (N/2)``, with the states and steps of E_wm (PFC: cue left/right, delay + response),
+  E_c (PM: the pair's choice left/right, response) and E_r (VTA: the arm rewarded, reward steps);
+- progress (ours, tie-breaking): the mean over pairs of each pair's furthest path progress.
+
+API: ``acc = init_accumulator(config, n_neurons)``; per step ``acc = update(acc, info,
+activations)`` with the world step's ``info`` (only :data:`RECORD_KEYS` are read; extra keys are
+ignored) and ``{agent: excitatory activations [N]}``; at the end ``finalize(acc, config)``.
+
+Timing. ``info`` of step t describes state t (its phase, cue, correct side, reward) with the
+pair's choice and progress as they stand at the step's end (:mod:`hcce.world.env`). The
+activations passed with it are those the network computed *in* step t from observation t,
+a(t+1), the ones that drive step t's action: so a reward step's activations have seen the
+reward sensors, and the all-zero a(0) is never measured. The accumulator itself just pairs what
+it is given; :mod:`hcce.brain.measures_reference` must be fed the same pairing.
+
+The strategy is never a compile-time constant: the correct side per step comes with ``info``,
+so one compiled accumulator serves SS, OS, `any` and reversals.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from hcce.world.config import WorldConfig
+from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, RESPONSE, REWARD, RIGHT
+
+# The keys of a world step's ``info`` that :func:`update` reads.
+RECORD_KEYS = (
+    "pair",
+    "phase",
+    "cue_side",
+    "correct_side",
+    "choice",
+    "chose",
+    "rewarded",
+    "reward",
+    "bump",
+    "progress",
+    "pair_end",
+)
+MEASURES = ("E_tr", "E_wm", "E_c", "E_r")
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasureConfig:
+    """Static measure settings: which agent each pattern measure reads, and the protocol sizes.
+
+    An agent name of ``None`` switches that measure off: it is neither accumulated nor returned
+    (so a fitness expression naming it fails loudly instead of reading a silent 0).
+    ``reward_steps`` sets the maximum of R_left/R_right (T · reward_steps, eq. 3); ``eps`` guards
+    the mean activation m in the v/m terms of eq. (4)–(6).
+    """
+
+    trials: int = 6  # T
+    pair_steps: int = 200  # M
+    reward_steps: int = 10
+    wm_agent: str | None = "PFC"
+    c_agent: str | None = "PM"
+    r_agent: str | None = "VTA"
+    eps: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for name in ("trials", "pair_steps", "reward_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"MeasureConfig.{name} must be an int >= 1, got {value!r}")
+        if not self.eps > 0:
+            raise ValueError(f"MeasureConfig.eps must be > 0, got {self.eps}")
+        for name in ("wm_agent", "c_agent", "r_agent"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, str) or not value):
+                raise ValueError(f"MeasureConfig.{name} must be an agent name or None")
+
+    @classmethod
+    def for_world(cls, world: WorldConfig, **kwargs: Any) -> MeasureConfig:
+        """The measure config matching a world's T, M and reward steps."""
+        sizes = dict(
+            trials=world.trials, pair_steps=world.pair_steps, reward_steps=world.reward_steps
+        )
+        return cls(**{**sizes, **kwargs})
+
+    @property
+    def n_pairs(self) -> int:
+        return 2 * self.trials
+
+    @property
+    def lifetime_steps(self) -> int:
+        """2·T·M (eq. 3)."""
+        return 2 * self.trials * self.pair_steps
+
+    @property
+    def agents(self) -> tuple[str, ...]:
+        """The agents whose activations :func:`update` needs, without repeats."""
+        names = (self.wm_agent, self.c_agent, self.r_agent)
+        return tuple(dict.fromkeys(n for n in names if n is not None))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PatternAcc:
+    """Activation sums per state (u = LEFT, v = RIGHT) and how many steps each state had."""
+
+    sums: jax.Array  # float32 [2, N]
+    counts: jax.Array  # int32 [2]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ChoiceAcc:
+    """E_c: the state (the choice) is known only at the choice, so the pair's response steps
+    wait in a buffer until then; the buffer is dropped at the pair's end."""
+
+    pattern: PatternAcc
+    buffer: jax.Array  # float32 [N]
+    buffer_count: jax.Array  # int32 ()
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Acc:
+    """Everything the measures need, fixed-size. Per-pair fields are as they stand at the pair's
+    last step seen; pairs not reached keep their initial values (no choice, cue/correct −1)."""
+
+    bumps: jax.Array  # int32 (): B of eq. (3)
+    pair_reward: jax.Array  # float32 [2T]: reward received in the pair
+    pair_progress: jax.Array  # float32 [2T]: furthest path progress in the pair
+    pair_choice: jax.Array  # int32 [2T]: NO_CHOICE / LEFT / RIGHT
+    pair_rewarded: jax.Array  # bool [2T]: the pair ended in a correct arm
+    pair_cue_side: jax.Array  # int32 [2T]
+    pair_correct_side: jax.Array  # int32 [2T]: LEFT / RIGHT / BOTH
+    wm: PatternAcc | None
+    c: ChoiceAcc | None
+    r: PatternAcc | None
+    config: MeasureConfig = dataclasses.field(metadata=dict(static=True))
+
+
+def _pattern(n: int) -> PatternAcc:
+    return PatternAcc(jnp.zeros((2, n), jnp.float32), jnp.zeros((2,), jnp.int32))
+
+
+def _size(n_neurons: Mapping[str, int], name: str | None) -> int:
+    if name not in n_neurons:
+        raise KeyError(f"no neuron count for agent {name!r}; given: {sorted(n_neurons)}")
+    n = n_neurons[name]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"agent {name!r} needs a neuron count >= 1, got {n!r}")
+    return n
+
+
+def init_accumulator(
+    config: MeasureConfig, n_neurons: Mapping[str, int], batch: int | None = None
+) -> Acc:
+    """An empty accumulator; ``n_neurons[agent]`` = excitatory neurons of each measured agent.
+
+    ``batch`` adds a leading axis of that many identical accumulators, ready for ``vmap``.
+    """
+    p, i32 = config.n_pairs, jnp.int32
+    acc = Acc(
+        bumps=jnp.zeros((), i32),
+        pair_reward=jnp.zeros((p,), jnp.float32),
+        pair_progress=jnp.zeros((p,), jnp.float32),
+        pair_choice=jnp.full((p,), NO_CHOICE, i32),
+        pair_rewarded=jnp.zeros((p,), bool),
+        pair_cue_side=jnp.full((p,), -1, i32),
+        pair_correct_side=jnp.full((p,), -1, i32),
+        wm=None if config.wm_agent is None else _pattern(_size(n_neurons, config.wm_agent)),
+        c=None
+        if config.c_agent is None
+        else ChoiceAcc(
+            _pattern(n := _size(n_neurons, config.c_agent)),
+            jnp.zeros((n,), jnp.float32),
+            jnp.zeros((), i32),
+        ),
+        r=None if config.r_agent is None else _pattern(_size(n_neurons, config.r_agent)),
+        config=config,
+    )
+    if batch is not None:
+        acc = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *x.shape)), acc)
+    return acc
+
+
+def _read(activations: Mapping[str, jax.Array], name: str, n: int) -> jax.Array:
+    if name not in activations:
+        raise KeyError(f"measures need the activations of {name!r}; given: {sorted(activations)}")
+    a = jnp.asarray(activations[name])
+    if a.shape != (n,):
+        raise ValueError(f"activations of {name!r} must have shape ({n},), got {a.shape}")
+    return a.astype(jnp.float32)
+
+
+def _add(acc: PatternAcc, side: jax.Array, on: jax.Array, a: jax.Array, count=1) -> PatternAcc:
+    """Add ``a`` (and ``count`` steps) to state ``side`` where ``on``; a select, not a scatter,
+    because a vmapped scatter is slow on XLA:CPU."""
+    w = (jnp.arange(2) == side) & on
+    return PatternAcc(
+        acc.sums + jnp.where(w[:, None], a[None, :], 0.0),
+        acc.counts + jnp.where(w, count, 0).astype(jnp.int32),
+    )
+
+
+def update(acc: Acc, record: Mapping[str, jax.Array], activations: Mapping[str, jax.Array]) -> Acc:
+    """Fold one step in: ``record`` is the world step's ``info``, ``activations`` maps each
+    measured agent to its excitatory activations [N] paired with that step (module doc)."""
+    cfg = acc.config
+    pair = jnp.asarray(record["pair"], jnp.int32)
+    phase = jnp.asarray(record["phase"], jnp.int32)
+    choice = jnp.asarray(record["choice"], jnp.int32)
+    valid = pair < cfg.n_pairs  # steps past the lifetime (pair = 2T) count for nothing
+    hot = jnp.arange(cfg.n_pairs) == pair
+    reward = jnp.asarray(record["reward"], jnp.float32)
+    progress = jnp.asarray(record["progress"], jnp.float32)
+    sided = (choice == LEFT) | (choice == RIGHT)  # an end zone, not NO_CHOICE
+    new = dict(
+        bumps=acc.bumps + (jnp.asarray(record["bump"]).astype(bool) & valid).astype(jnp.int32),
+        pair_reward=acc.pair_reward + jnp.where(hot, reward, 0.0),
+        pair_progress=jnp.where(hot, jnp.maximum(acc.pair_progress, progress), acc.pair_progress),
+        pair_choice=jnp.where(hot, choice, acc.pair_choice),
+        pair_rewarded=jnp.where(hot, jnp.asarray(record["rewarded"], bool), acc.pair_rewarded),
+        pair_cue_side=jnp.where(hot, jnp.asarray(record["cue_side"], jnp.int32), acc.pair_cue_side),
+        pair_correct_side=jnp.where(
+            hot, jnp.asarray(record["correct_side"], jnp.int32), acc.pair_correct_side
+        ),
+    )
+    if acc.wm is not None:  # eq. (4): cue side, delay and response steps
+        a = _read(activations, cfg.wm_agent, acc.wm.sums.shape[-1])
+        on = valid & ((phase == DELAY) | (phase == RESPONSE))
+        new["wm"] = _add(acc.wm, jnp.asarray(record["cue_side"], jnp.int32), on, a)
+    if acc.c is not None:  # eq. (5): response steps, assigned to the side chosen at the choice
+        a = _read(activations, cfg.c_agent, acc.c.buffer.shape[-1])
+        resp = valid & (phase == RESPONSE)
+        buffer = acc.c.buffer + jnp.where(resp, a, 0.0)
+        count = acc.c.buffer_count + resp.astype(jnp.int32)
+        chose = valid & jnp.asarray(record["chose"], bool) & sided
+        pattern = _add(acc.c.pattern, choice, chose, buffer, count)
+        drop = chose | jnp.asarray(record["pair_end"], bool)  # a pair without choice is left out
+        new["c"] = ChoiceAcc(
+            pattern, jnp.where(drop, 0.0, buffer), jnp.where(drop, 0, count).astype(jnp.int32)
+        )
+    if acc.r is not None:  # eq. (6): the arm the reward is received in, reward steps
+        a = _read(activations, cfg.r_agent, acc.r.sums.shape[-1])
+        new["r"] = _add(acc.r, choice, valid & (phase == REWARD) & sided, a)
+    return dataclasses.replace(acc, **new)
+
+
+def pattern_measure(sums: jax.Array, counts: jax.Array, eps: float = 1e-6) -> jax.Array:
+    """The shared form of eq. (4)–(6), divided by its maximum N/2, from state sums [..., 2, N]
+    and counts [..., 2]; 0 where a state never occurred."""
+    n = sums.shape[-1]
+    occurred = jnp.all(counts > 0, axis=-1)
+    p = sums / jnp.maximum(counts, 1)[..., None].astype(sums.dtype)  # p^u, p^v
+    m = jnp.mean(p, axis=-1)
+    v = jnp.mean((p - m[..., None]) ** 2, axis=-1)  # population variance over neurons
+    contrast = jnp.sum(v / jnp.maximum(m, eps), axis=-1)
+    d = p[..., 0, :] - p[..., 1, :]
+    split = jnp.minimum(jnp.sum(jnp.maximum(d, 0.0), -1), jnp.sum(jnp.maximum(-d, 0.0), -1))
+    return jnp.where(occurred, contrast * split / (n / 2), 0.0)
+
+
+def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Array]:
+    """The measures of the lifetime (works on one accumulator or a batch with leading axes).
+
+    Keys: ``E_tr``, ``R_left``, ``R_right``, ``bumps``, ``progress``, ``correct_pairs``
+    (fraction of the 2·T pairs ending in a correct arm), ``trial_correct`` [T] (both pairs of
+    the trial correct), the per-pair outcome ``pair_choice``, ``pair_rewarded``,
+    ``pair_reward``, ``pair_progress``, ``pair_cue_side``, ``pair_correct_side`` [2T], and
+    ``E_wm``, ``E_c``, ``E_r`` for the measures the config switches on.
+    """
+    if config is not None and config != acc.config:
+        raise ValueError("finalize: config differs from the one the accumulator was made with")
+    cfg = acc.config
+    # eq. (3): under `any` (correct side BOTH) a pair counts by its cue side.
+    side = jnp.where(acc.pair_correct_side == BOTH, acc.pair_cue_side, acc.pair_correct_side)
+    best = float(cfg.trials * cfg.reward_steps)
+    r_left = jnp.sum(jnp.where(side == LEFT, acc.pair_reward, 0.0), -1) / best
+    r_right = jnp.sum(jnp.where(side == RIGHT, acc.pair_reward, 0.0), -1) / best
+    bump_rate = jnp.clip(acc.bumps.astype(jnp.float32) / cfg.lifetime_steps, 0.0, 1.0)
+    rewarded = acc.pair_rewarded
+    out = {
+        "E_tr": r_left * r_right * (1.0 - jnp.sqrt(bump_rate)) ** 3,
+        "R_left": r_left,
+        "R_right": r_right,
+        "bumps": acc.bumps,
+        "progress": jnp.mean(acc.pair_progress, -1),
+        "correct_pairs": jnp.mean(rewarded.astype(jnp.float32), -1),
+        "trial_correct": jnp.all(rewarded.reshape(*rewarded.shape[:-1], cfg.trials, 2), -1),
+        "pair_choice": acc.pair_choice,
+        "pair_rewarded": rewarded,
+        "pair_reward": acc.pair_reward,
+        "pair_progress": acc.pair_progress,
+        "pair_cue_side": acc.pair_cue_side,
+        "pair_correct_side": acc.pair_correct_side,
+    }
+    if acc.wm is not None:
+        out["E_wm"] = pattern_measure(acc.wm.sums, acc.wm.counts, cfg.eps)
+    if acc.c is not None:
+        out["E_c"] = pattern_measure(acc.c.pattern.sums, acc.c.pattern.counts, cfg.eps)
+    if acc.r is not None:
+        out["E_r"] = pattern_measure(acc.r.sums, acc.r.counts, cfg.eps)
+    return out
