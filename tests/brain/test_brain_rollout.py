@@ -1,0 +1,79 @@
+"""The closed loop: both brain backends drive the same robots the same way; a silenced motor
+agent stops the robot; the per-step record is consistent; a second call compiles nothing."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brain_cases import SPEC, WORLD, genomes, inputs
+
+from hcce.brain.backend import resolve_backend
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.neural import native
+from hcce.neural.params import build_params
+from hcce.world.protocol import PARKED
+
+NATIVE_OK, WHY = native.available()
+
+
+def _run(backend, seed=1, lesion_agent=None, trace=True, reducer=None):
+    params = build_params(SPEC, genomes(seed))
+    keys, schedule, lesion = inputs()
+    if lesion_agent is not None:
+        lesion = lesion.at[:, [a.name for a in SPEC.agents].index(lesion_agent)].set(1.0)
+    config = RolloutConfig(world=WORLD, backend=backend, record=("A",))
+    return lifetimes_jit(params, keys, schedule, lesion, config, reducer, trace)
+
+
+def test_jax_rollout_moves_robots_and_records_every_step() -> None:
+    _, (info, acts) = _run("jax")
+    steps = WORLD.lifetime_steps
+    assert info["pos"].shape == (steps, 6, 2) and acts["A"].shape == (steps, 6, 9)
+    moved = np.abs(np.diff(np.asarray(info["pos"]), axis=0)).sum()
+    assert moved > 1e-3
+    np.testing.assert_array_equal(info["k"][:, 0], np.tile(np.arange(WORLD.pair_steps), 2))
+
+
+@pytest.mark.skipif(not NATIVE_OK, reason=f"native kernel unavailable: {WHY}")
+def test_native_and_jax_backends_drive_alike() -> None:
+    _, (info_j, acts_j) = _run("jax")
+    _, (info_n, acts_n) = _run("native")
+    np.testing.assert_allclose(acts_n["A"], acts_j["A"], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(info_n["pos"], info_j["pos"], rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(info_n["phase"], info_j["phase"])
+
+
+def test_silenced_motor_agent_stops_the_robot() -> None:
+    _, (info, _) = _run("jax", lesion_agent="SC")
+    pos = np.asarray(info["pos"])
+    for pair in range(2):  # within a pair the robot never leaves its start
+        chunk = pos[pair * WORLD.pair_steps : (pair + 1) * WORLD.pair_steps]
+        np.testing.assert_array_equal(chunk, np.broadcast_to(chunk[:1], chunk.shape))
+    assert not np.any(np.asarray(info["phase"]) == PARKED)  # it never chose
+
+
+def test_reducer_sees_every_step_and_second_call_compiles_nothing() -> None:
+    count = Reducer(
+        init=lambda: {"steps": jnp.zeros((), jnp.int32), "reward": jnp.zeros(())},
+        update=lambda acc, info, acts: {
+            "steps": acc["steps"] + 1,
+            "reward": acc["reward"] + info["reward"],
+        },
+        finalize=lambda acc: acc,
+    )
+    out, record = _run("jax", seed=2, trace=False, reducer=count)
+    assert record is None
+    np.testing.assert_array_equal(out["steps"], WORLD.lifetime_steps)
+    size = lifetimes_jit._cache_size()
+    _run("jax", seed=3, trace=False, reducer=count)
+    assert lifetimes_jit._cache_size() == size
+
+
+def test_backend_names() -> None:
+    assert resolve_backend("jax") == "jax"
+    assert resolve_backend("auto") in ("jax", "native")
+    with pytest.raises(ValueError, match="unknown brain backend 'cuda'"):
+        resolve_backend("cuda")
+    assert jax.default_backend() == "cpu"
