@@ -1,0 +1,56 @@
+"""The run store (DESIGN §8): run directories, atomic checkpoints, metrics, champions.
+
+Generic over what is stored (arrays and JSON), with :mod:`.ecosystem` binding it to the coevo
+engine. Data only (DESIGN §2): ``.npz`` (loaded with ``allow_pickle=False``), JSON, TOML,
+SQLite. Every write is atomic (temp file, fsync, rename); every failure is a one-line
+:class:`StoreError` naming the file. See ``docs/store.md``.
+
+::
+
+    from hcce import store
+
+    with store.RunDir.create("runs/wm-ss", config_text, "wm-ss", seed=7, resume=True) as run:
+        state = store.evolve(run, engine, evaluate, n_epochs=70)
+        store.save_coevo_champion(run, coevo.select_champion(engine, state, evaluate), model)
+        run.finish({"best_score": state.best_score})
+
+    champ = store.load_champion("runs/wm-ss")        # or a file, or a shipped name
+    with store.RunDir.open("runs/wm-ss") as run:
+        best = run.metrics().species("top")["best"]
+"""
+
+from .champion import ChampionFile, champion_path, load_champion, save_champion, shipped_champions
+from .checkpoints import Checkpoint, Checkpoints, KeepPolicy
+from .ecosystem import (
+    champion_data,
+    evolve,
+    load_state,
+    log_rows,
+    record_epoch,
+    save_coevo_champion,
+    save_state,
+)
+from .errors import StoreError
+from .metrics import Metrics
+from .rundir import RunDir
+
+__all__ = [
+    "ChampionFile",
+    "Checkpoint",
+    "Checkpoints",
+    "KeepPolicy",
+    "Metrics",
+    "RunDir",
+    "StoreError",
+    "champion_data",
+    "champion_path",
+    "evolve",
+    "load_champion",
+    "load_state",
+    "log_rows",
+    "record_epoch",
+    "save_champion",
+    "save_coevo_champion",
+    "save_state",
+    "shipped_champions",
+]

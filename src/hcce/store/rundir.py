@@ -1,0 +1,313 @@
+"""A run directory (DESIGN §8): config, provenance, checkpoints, metrics, champion, summary.
+
+::
+
+    RUN/
+      run.json          format version, hcce version, commit, seed, command, machine, times,
+                        status ("running" | "finished"), backend, resumes  (written last)
+      config.toml       the resolved experiment config, as given
+      checkpoints/      epoch_000001.npz + epoch_000001.json, ...   (:mod:`.checkpoints`)
+      metrics.sqlite    per-epoch statistics                         (:mod:`.metrics`)
+      champion.npz      + champion.json                              (:mod:`.champion`)
+      summary.json      written by :meth:`RunDir.finish`
+      .lock             held (flock) by the one process writing the run
+
+Nothing finished is ever lost: :meth:`RunDir.create` refuses a directory holding a finished
+run, refuses an unfinished one unless asked to resume (and then only with the same config and
+seed), and refuses a non-empty directory that is not a run. A writer holds an exclusive
+``flock`` on ``.lock`` (released by the kernel if the process is killed), so two processes
+cannot write one run.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from . import atomic
+from .checkpoints import Checkpoint, Checkpoints, KeepPolicy
+from .errors import StoreError, fail
+from .metrics import Metrics
+from .provenance import command_line, machine, now, provenance
+
+try:  # POSIX; elsewhere runs are not locked
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
+
+FORMAT = "hcce.run"
+FORMAT_VERSION = 1
+RUN_JSON, CONFIG, SUMMARY, METRICS = "run.json", "config.toml", "summary.json", "metrics.sqlite"
+CHECKPOINTS, CHAMPION, LOCK = "checkpoints", "champion.npz", ".lock"
+# what an interrupted create may leave before run.json exists: still counts as empty
+_CREATE_LEFTOVERS = {CONFIG, LOCK}
+
+
+def _check_toml(text: str, where: str) -> None:
+    if not isinstance(text, str):
+        raise StoreError(f"{where}: config must be TOML text, got {type(text).__name__}")
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise StoreError(" ".join(f"{where}: malformed TOML: {e}".split())) from e
+
+
+def _is_run(path: Path) -> bool:
+    return (path / RUN_JSON).is_file()
+
+
+class RunDir:
+    """An open run directory. Use :meth:`create`, :meth:`open` or :meth:`resume`."""
+
+    def __init__(self, path: Path, info: dict, *, writable: bool, keep: KeepPolicy | None):
+        self.path = Path(path)
+        self.info = info
+        self.writable = writable
+        self.checkpoints = Checkpoints(self.path / CHECKPOINTS, keep)
+        self._lock_fd: int | None = None
+        self._metrics: Metrics | None = None
+
+    # ---- opening -----------------------------------------------------------------------
+    @classmethod
+    def create(
+        cls,
+        path: str | Path,
+        config_text: str,
+        name: str,
+        *,
+        seed: int,
+        backend: Mapping | None = None,
+        meta: Mapping | None = None,
+        resume: bool = False,
+        keep: KeepPolicy | None = None,
+    ) -> RunDir:
+        """Start a run in ``path`` (created if missing), or with ``resume=True`` continue the
+        unfinished run there (same config text and seed required; a fresh start if ``path``
+        holds no run). ``backend``: free-form record of the evaluation path (e.g. native
+        kernel or JAX, devices); ``meta``: anything else JSON-able."""
+        path = Path(path)
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+            raise StoreError(f"{path}: seed must be an integer, got {seed!r}")
+        _check_toml(config_text, f"{path / CONFIG}")
+        if _is_run(path):
+            info = atomic.read_json(path / RUN_JSON, "run record")
+            if info.get("status") == "finished":
+                raise fail(
+                    path,
+                    "holds a finished run; refusing to overwrite it (choose another"
+                    " output directory)",
+                )
+            if not resume:
+                raise fail(
+                    path,
+                    "holds an unfinished run; resume it (--resume) or choose "
+                    "another output directory",
+                )
+            try:
+                old_config = (path / CONFIG).read_text(encoding="utf-8")
+            except OSError as e:
+                raise fail(path / CONFIG, f"cannot read config ({e.strerror or e})") from e
+            if old_config != config_text or info.get("seed") != int(seed):
+                raise fail(
+                    path,
+                    "holds an unfinished run with a different config or seed; "
+                    "refusing to resume it with this one",
+                )
+            return cls.resume(path, keep=keep)
+        if path.exists() and not path.is_dir():
+            raise fail(path, "output path exists and is not a directory")
+        if path.is_dir():
+            leftovers = {p.name for p in path.iterdir()} - _CREATE_LEFTOVERS
+            if any(atomic.TMP_MARK not in n for n in leftovers):
+                raise fail(
+                    path, "directory is not empty and holds no hcce run; refusing to write into it"
+                )
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise fail(path, f"cannot create output directory ({e.strerror or e})") from e
+        info = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            **provenance(),
+            "name": name,
+            "seed": int(seed),
+            "command": command_line(),
+            "machine": machine(),
+            "started": now(),
+            "finished": None,
+            "status": "running",
+            "backend": dict(backend or {}),
+            "meta": dict(meta or {}),
+            "resumes": [],
+        }
+        atomic.dumps(info, path / RUN_JSON)  # refuse un-JSON-able meta before writing
+        run = cls(path, info, writable=True, keep=keep)
+        run._acquire()
+        atomic.sweep_temp_files(path)
+        atomic.write_text(path / CONFIG, config_text)
+        atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
+        return run
+
+    @classmethod
+    def open(cls, path: str | Path) -> RunDir:
+        """Open a run to read it (replay, plots, report); writes are refused."""
+        path = Path(path)
+        return cls(path, cls._read_info(path), writable=False, keep=None)
+
+    @classmethod
+    def resume(cls, path: str | Path, keep: KeepPolicy | None = None) -> RunDir:
+        """Open an unfinished run to continue it (``hcce resume RUN``)."""
+        path = Path(path)
+        info = cls._read_info(path)
+        if info.get("status") == "finished":
+            raise fail(path, "holds a finished run; there is nothing to resume")
+        run = cls(path, info, writable=True, keep=keep)
+        run._acquire()
+        atomic.sweep_temp_files(path)
+        atomic.sweep_temp_files(run.checkpoints.directory)
+        latest = run.checkpoints.epochs()
+        info["resumes"] = [
+            *info.get("resumes", []),
+            {
+                "time": now(),
+                "command": command_line(),
+                "from_checkpoint": latest[-1] if latest else None,
+                "hostname": machine()["hostname"],
+                **provenance(),
+            },
+        ]
+        run._write_info()
+        return run
+
+    @staticmethod
+    def _read_info(path: Path) -> dict:
+        if not path.is_dir():
+            raise fail(path, "no such run directory")
+        if not _is_run(path):
+            raise fail(path, f"not an hcce run directory (no {RUN_JSON})")
+        info = atomic.read_json(path / RUN_JSON, "run record")
+        if info.get("format") != FORMAT:
+            raise fail(path / RUN_JSON, f"not a run record (format {info.get('format')!r})")
+        if info.get("format_version") != FORMAT_VERSION:
+            raise fail(
+                path / RUN_JSON,
+                f"run format version {info.get('format_version')!r}, this hcce reads "
+                f"version {FORMAT_VERSION}",
+            )
+        return info
+
+    def _acquire(self) -> None:
+        try:
+            fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise fail(self.path, f"output directory is not writable ({e.strerror or e})") from e
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                os.close(fd)
+                raise fail(self.path, "run is in use by another process (its lock is held)") from e
+        self._lock_fd = fd
+
+    def close(self) -> None:
+        """Close the metrics database and release the lock (idempotent)."""
+        if self._metrics is not None:
+            self._metrics.close()
+            self._metrics = None
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            self._lock_fd = None
+
+    def __enter__(self) -> RunDir:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- what the run is ----------------------------------------------------------------
+    @property
+    def seed(self) -> int:
+        return int(self.info["seed"])
+
+    @property
+    def name(self) -> str:
+        return str(self.info.get("name"))
+
+    @property
+    def status(self) -> str:
+        return str(self.info.get("status"))
+
+    @property
+    def config_text(self) -> str:
+        try:
+            return (self.path / CONFIG).read_text(encoding="utf-8")
+        except OSError as e:
+            raise fail(self.path / CONFIG, f"cannot read config ({e.strerror or e})") from e
+
+    @property
+    def config(self) -> dict:
+        text = self.config_text
+        _check_toml(text, str(self.path / CONFIG))
+        return tomllib.loads(text)
+
+    @property
+    def champion_path(self) -> Path:
+        return self.path / CHAMPION
+
+    def summary(self) -> dict | None:
+        p = self.path / SUMMARY
+        return atomic.read_json(p, "summary") if p.exists() else None
+
+    # ---- writing ------------------------------------------------------------------------
+    def _check_writable(self) -> None:
+        if not self.writable or self._lock_fd is None:
+            raise fail(self.path, "run is open read-only (or closed); refusing to write")
+        if self.status == "finished":
+            raise fail(self.path, "run is finished; refusing to write into it")
+
+    def _write_info(self) -> None:
+        atomic.write_json(self.path / RUN_JSON, self.info)
+
+    def metrics(self) -> Metrics:
+        """The metrics database (writable for a writer, read-only otherwise)."""
+        if self._metrics is None:
+            self._metrics = Metrics(self.path / METRICS, readonly=not self.writable)
+        return self._metrics
+
+    def save_checkpoint(self, epoch: int, arrays: Mapping[str, object], meta: Mapping) -> Path:
+        self._check_writable()
+        return self.checkpoints.save(epoch, arrays, meta)
+
+    def load_checkpoint(self, epoch: int) -> Checkpoint:
+        return self.checkpoints.load(epoch)
+
+    def latest_checkpoint(self) -> int | None:
+        """The newest complete, checksum-valid epoch; raises naming a damaged one."""
+        return self.checkpoints.latest()
+
+    def load_latest(self) -> Checkpoint | None:
+        return self.checkpoints.load_latest()
+
+    def finish(self, summary: Mapping | None = None) -> None:
+        """Write ``summary.json`` and mark the run finished; it can then never be
+        overwritten or resumed. Releases the lock."""
+        self._check_writable()
+        epochs = self.checkpoints.epochs()
+        body = {
+            "name": self.name,
+            "seed": self.seed,
+            "last_checkpoint": epochs[-1] if epochs else None,
+            **dict(summary or {}),
+        }
+        atomic.write_json(self.path / SUMMARY, body)
+        self.info = {**self.info, "status": "finished", "finished": now()}
+        self._write_info()
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"RunDir({str(self.path)!r}, status={self.status!r})"
