@@ -1,0 +1,126 @@
+"""Plain NumPy oracle of the measures (DESIGN §5): eq. (3)–(6) and progress from a full trace.
+
+Written straight from DESIGN §5 with obvious loops and float64, with no accumulator: it lists
+the steps of each state, then averages. :mod:`hcce.brain.measures` (the on-the-fly path) must
+match it. ``trace`` maps the world's ``info`` keys to arrays [steps]; ``activations`` maps an
+agent to its excitatory activations [steps, N], row t paired with step t (see the timing note
+of :mod:`hcce.brain.measures`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from hcce.brain.measures import MeasureConfig
+from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, RESPONSE, REWARD, RIGHT
+
+
+def reference_pattern_measure(acts_u: np.ndarray, acts_v: np.ndarray, eps: float) -> float:
+    """eq. (4)–(6) / (N/2) from the activations [steps, N] of the steps of state u and of v."""
+    acts_u, acts_v = np.asarray(acts_u, np.float64), np.asarray(acts_v, np.float64)
+    if len(acts_u) == 0 or len(acts_v) == 0:  # a state never occurred
+        return 0.0
+    n = acts_u.shape[1]
+    p_u, p_v = acts_u.mean(axis=0), acts_v.mean(axis=0)  # p_l^u: mean over the state's steps
+    contrast = 0.0
+    for p in (p_u, p_v):
+        m = p.mean()
+        v = ((p - m) ** 2).mean()  # variance over the agent's neurons
+        contrast += v / max(m, eps)
+    u_over_v = sum(p_u[l] - p_v[l] for l in range(n) if p_u[l] > p_v[l])
+    v_over_u = sum(p_v[l] - p_u[l] for l in range(n) if p_v[l] > p_u[l])
+    return float(contrast * min(u_over_v, v_over_u) / (n / 2))
+
+
+def reference_measures(
+    trace: Mapping[str, np.ndarray],
+    activations: Mapping[str, np.ndarray],
+    config: MeasureConfig,
+) -> dict[str, np.ndarray | float]:
+    """The same keys as :func:`hcce.brain.measures.finalize`, from the whole trace."""
+    tr = {k: np.asarray(v) for k, v in trace.items()}
+    steps = len(tr["pair"])
+    n_pairs = config.n_pairs
+    in_life = [t for t in range(steps) if 0 <= tr["pair"][t] < n_pairs]
+
+    # Per-pair outcome: as it stands at the pair's last step; progress is the furthest reached.
+    choice = np.full(n_pairs, NO_CHOICE)
+    rewarded = np.zeros(n_pairs, bool)
+    cue = np.full(n_pairs, -1)
+    correct = np.full(n_pairs, -1)
+    reward = np.zeros(n_pairs)
+    prog = np.zeros(n_pairs)
+    for p in range(n_pairs):
+        idx = [t for t in in_life if tr["pair"][t] == p]
+        if not idx:
+            continue
+        last = idx[-1]
+        choice[p], rewarded[p] = tr["choice"][last], tr["rewarded"][last]
+        cue[p], correct[p] = tr["cue_side"][last], tr["correct_side"][last]
+        reward[p] = sum(float(tr["reward"][t]) for t in idx)
+        prog[p] = max(float(tr["progress"][t]) for t in idx)
+
+    # eq. (3): R over the pairs whose correct arm is left (right); under `any`, by cue side.
+    r_side = {LEFT: 0.0, RIGHT: 0.0}
+    for p in range(n_pairs):
+        side = cue[p] if correct[p] == BOTH else correct[p]
+        if side in r_side:
+            r_side[side] += reward[p]
+    r_left = r_side[LEFT] / (config.trials * config.reward_steps)
+    r_right = r_side[RIGHT] / (config.trials * config.reward_steps)
+    bumps = sum(int(bool(tr["bump"][t])) for t in in_life)
+    e_tr = r_left * r_right * (1.0 - np.sqrt(min(bumps / config.lifetime_steps, 1.0))) ** 3
+
+    out: dict[str, np.ndarray | float] = {
+        "E_tr": e_tr,
+        "R_left": r_left,
+        "R_right": r_right,
+        "bumps": bumps,
+        "progress": float(prog.mean()),
+        "correct_pairs": float(rewarded.mean()),
+        "trial_correct": np.array(
+            [rewarded[2 * i] and rewarded[2 * i + 1] for i in range(config.trials)]
+        ),
+        "pair_choice": choice,
+        "pair_rewarded": rewarded,
+        "pair_reward": reward,
+        "pair_progress": prog,
+        "pair_cue_side": cue,
+        "pair_correct_side": correct,
+    }
+
+    def measure(agent: str, state_steps: dict[int, list[int]]) -> float:
+        acts = np.asarray(activations[agent], np.float64)
+        return reference_pattern_measure(
+            acts[state_steps[LEFT]], acts[state_steps[RIGHT]], config.eps
+        )
+
+    if config.wm_agent is not None:  # eq. (4): states cue left/right; delay + response steps
+        wm = {LEFT: [], RIGHT: []}
+        for t in in_life:
+            if tr["phase"][t] in (DELAY, RESPONSE) and tr["cue_side"][t] in (LEFT, RIGHT):
+                wm[int(tr["cue_side"][t])].append(t)
+        out["E_wm"] = measure(config.wm_agent, wm)
+
+    if config.c_agent is not None:  # eq. (5): the pair's choice; its response steps
+        c = {LEFT: [], RIGHT: []}
+        for p in range(n_pairs):
+            pending = []  # response steps of this pair whose state is not known yet
+            for t in (t for t in in_life if tr["pair"][t] == p):
+                if tr["phase"][t] == RESPONSE:
+                    pending.append(t)
+                if tr["chose"][t] and tr["choice"][t] in (LEFT, RIGHT):
+                    c[int(tr["choice"][t])] += pending
+                    pending = []  # (the world allows one choice per pair)
+            # a pair without a choice: its pending steps are left out
+        out["E_c"] = measure(config.c_agent, c)
+
+    if config.r_agent is not None:  # eq. (6): the arm the reward is received in; reward steps
+        r = {LEFT: [], RIGHT: []}
+        for t in in_life:
+            if tr["phase"][t] == REWARD and tr["choice"][t] in (LEFT, RIGHT):
+                r[int(tr["choice"][t])].append(t)
+        out["E_r"] = measure(config.r_agent, r)
+    return out
