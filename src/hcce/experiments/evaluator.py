@@ -1,0 +1,129 @@
+"""The evaluator handed to the coevo engine: genomes of K assemblies -> per-task measures.
+
+``evaluate(batch, key)`` decodes the assemblies' genomes into one batched network, puts every
+(task, lifetime) on the batch axis next to the assemblies, runs all lifetimes in one jitted
+closed-loop call (``hcce.brain.rollout``) and reduces eq. (3)–(6) on the fly. Keys below the
+coevo engine's epoch key (DESIGN §2, fixed: shipped champions depend on it):
+
+    task key      = fold_in(epoch_key, task index)       (tasks in file order)
+    lifetime key  = fold_in(task key, lifetime index)
+    pair / step   : hcce.world (fold_in(lifetime key, ...))
+
+The same key for every assembly (common random numbers), and nothing from a genome's
+content, so results do not depend on batch order or chunking.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.experiments.spec import Experiment
+from hcce.neural.params import build_params
+
+
+def measure_config(exp: Experiment) -> MeasureConfig:
+    return MeasureConfig.for_world(
+        exp.world,
+        wm_agent=exp.measures["wm"],
+        c_agent=exp.measures["choice"],
+        r_agent=exp.measures["reward"],
+    )
+
+
+def make_reducer(exp: Experiment) -> Reducer:
+    config = measure_config(exp)
+    n_neurons = {name: exp.model.agent(name).n_e for name in config.agents}
+    return Reducer(
+        init=lambda: init_accumulator(config, n_neurons),
+        update=update,
+        finalize=lambda acc: finalize(acc, config),
+    )
+
+
+def lifetime_keys(epoch_key: jax.Array, n_tasks: int, n_lifetimes: int) -> jax.Array:
+    """``[n_tasks, n_lifetimes]`` keys of the fixed tree above."""
+    return jnp.stack(
+        [
+            jnp.stack(
+                [
+                    jax.random.fold_in(jax.random.fold_in(epoch_key, t), l)
+                    for l in range(n_lifetimes)
+                ]
+            )
+            for t in range(n_tasks)
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class Evaluator:
+    """A callable ``evaluate(batch, key) -> {task: {measure: [K]}}`` for one experiment."""
+
+    experiment: Experiment
+    backend: str
+    lesion: tuple[str, ...] = ()
+    lifetimes: int = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_reducer", make_reducer(self.experiment))
+        record = measure_config(self.experiment).agents
+        config = RolloutConfig(world=self.experiment.world, backend=self.backend, record=record)
+        object.__setattr__(self, "_config", config)
+
+    def __call__(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
+        per_lifetime = self.run(batch, key)
+        # Scalar measures only ([lifetimes, K]), averaged over the lifetimes of each task.
+        return {
+            t: {m: v.mean(0).astype(np.float64) for m, v in ms.items() if v.ndim == 2}
+            for t, ms in per_lifetime.items()
+        }
+
+    def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
+        """Per task and measure, ``[lifetimes, K]`` arrays (and per-trial ``[L, K, T]``)."""
+        exp = self.experiment
+        tasks = list(exp.tasks)
+        k = next(iter(batch.values())).shape[0]
+        reps = len(tasks) * self.lifetimes
+        genomes = {name: np.tile(np.asarray(g), (reps, 1)) for name, g in batch.items()}
+        params = build_params(exp.model, genomes)
+        keys = jnp.repeat(lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1), k)
+        schedule = np.repeat(
+            np.array([exp.tasks[t] for t in tasks], np.int32), self.lifetimes * k, 0
+        )
+        lesion = np.zeros((reps * k, len(exp.model.agents)), np.float32)
+        names = [a.name for a in exp.model.agents]
+        for agent in self.lesion:
+            lesion[:, names.index(agent)] = 1.0
+        reduced, _ = lifetimes_jit(
+            params, keys, jnp.asarray(schedule), jnp.asarray(lesion), self._config, self._reducer
+        )
+        out = {}
+        for i, task in enumerate(tasks):
+            rows = slice(i * self.lifetimes * k, (i + 1) * self.lifetimes * k)
+            out[task] = {
+                m: np.asarray(v[rows]).reshape(self.lifetimes, k, *v.shape[1:])
+                for m, v in reduced.items()
+                if np.ndim(v) >= 1
+            }
+        return out
+
+
+def measure_names(exp: Experiment) -> dict[str, Sequence[str]]:
+    """Per task, the scalar measures an expression may name (for validating expressions)."""
+    config = measure_config(exp)
+    names = ["E_tr", "progress", "R_left", "R_right", "bumps", "correct_pairs"]
+    for agent, measure in (
+        (config.wm_agent, "E_wm"),
+        (config.c_agent, "E_c"),
+        (config.r_agent, "E_r"),
+    ):
+        if agent is not None:
+            names.append(measure)
+    return {t: tuple(names) for t in exp.tasks}

@@ -1,0 +1,144 @@
+"""Running an experiment end to end: sources, engine, evaluator, run directory, epochs with
+checkpoints and metrics, champion by re-evaluation (DESIGN §6–§8).
+
+Source runs named in an experiment (``seed = { run = "motor" }``, ``from = "wm-ss"``) are run
+directories: given explicitly (``sources={"motor": PATH}``), else the sibling directory of that
+name next to the output directory (so ``runs/demo/wm-ss`` finds ``runs/demo/motor``).
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from hcce import coevo, store
+from hcce.brain.backend import resolve_backend
+from hcce.brain.model import model_to_dict
+from hcce.experiments.build import Source, build_species, engine_config
+from hcce.experiments.evaluator import Evaluator, measure_names
+from hcce.experiments.spec import Experiment, ExperimentError, load_experiment
+
+BUILTIN = "builtin"
+
+
+def builtin_experiments() -> list[str]:
+    folder = resources.files(__package__) / BUILTIN
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_experiment(name_or_path: str | Path) -> Experiment:
+    """A path to an experiment file, or the name of a shipped one (``hcce run motor``)."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_experiment(path)
+    file = resources.files(__package__) / BUILTIN / f"{name_or_path}.toml"
+    if not file.is_file():
+        known = ", ".join(builtin_experiments())
+        raise ExperimentError(f"no experiment file {name_or_path!r} (shipped: {known})")
+    with resources.as_file(file) as real:
+        return load_experiment(real)
+
+
+def source_runs(exp: Experiment) -> set[str]:
+    return {d.seed_run or d.from_run for d in exp.species if d.seed_run or d.from_run}
+
+
+def load_source(name: str, path: Path) -> Source:
+    """An earlier run's final populations and champion."""
+    if not path.is_dir():
+        raise ExperimentError(f"source run {name!r}: no run directory at {path}")
+    run = store.RunDir.open(path)
+    latest = run.load_latest()
+    if latest is None:
+        raise ExperimentError(f"source run {name!r} ({path}) has no checkpoint")
+    arrays = latest.arrays
+    members = {s["name"]: tuple(s["members"]) for s in latest.meta["species"] if s["members"]}
+    pops = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("population/")}
+    fitness = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("fitness/")}
+    champion = None
+    if run.champion_path.exists():
+        champion = store.load_champion(path).genomes
+    return Source(name=name, populations=pops, fitness=fitness, members=members, champion=champion)
+
+
+def resolve_sources(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict:
+    return {
+        name: load_source(name, Path(given.get(name, out.parent / name)))
+        for name in sorted(source_runs(exp))
+    }
+
+
+@dataclass(frozen=True)
+class Setup:
+    experiment: Experiment
+    engine: coevo.Engine
+    evaluator: Evaluator
+    backend: str
+
+
+def prepare(exp: Experiment, sources: Mapping[str, Source], backend: str | None = None) -> Setup:
+    try:
+        engine = coevo.make_engine(
+            build_species(exp, sources), engine_config(exp, measure_names(exp))
+        )
+    except coevo.CoevoError as exc:
+        raise ExperimentError(f"{exp.source}: {exc}") from None
+    name = resolve_backend(backend or exp.evaluation.backend)
+    evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
+    return Setup(exp, engine, evaluator, name)
+
+
+OnEpoch = Callable[[coevo.EcoState, dict], None]
+
+
+def run_experiment(
+    name_or_path: str | Path,
+    out: str | Path,
+    *,
+    seed: int | None = None,
+    epochs: int | None = None,
+    backend: str | None = None,
+    sources: Mapping[str, str | Path] | None = None,
+    resume: bool = False,
+    on_epoch: OnEpoch | None = None,
+    command: str = "",
+) -> Path:
+    """Run (or resume) an experiment into ``out``; returns the champion file."""
+    exp = resolve_experiment(name_or_path)
+    out = Path(out)
+    setup = prepare(exp, resolve_sources(exp, out, sources or {}), backend)
+    seed = exp.seed if seed is None else seed
+    n_epochs = exp.epochs if epochs is None else epochs
+    record = {"brain": setup.backend, "platform": platform.machine(), "jax": _jax_info()}
+    meta = {"command": command, "epochs": n_epochs, "sources": sorted(source_runs(exp))}
+    start = time.perf_counter()
+    with store.RunDir.create(
+        out, exp.text, exp.name, seed=seed, backend=record, meta=meta, resume=resume
+    ) as run:
+        state = store.evolve(run, setup.engine, setup.evaluator, n_epochs, on_epoch=on_epoch)
+        champion = coevo.select_champion(setup.engine, state, setup.evaluator)
+        path = store.save_coevo_champion(
+            run,
+            champion,
+            model_to_dict(exp.model),
+            meta={"experiment_text": exp.text, "backend": setup.backend},
+        )
+        run.finish(
+            {
+                "epochs": state.epoch,
+                "best_score": state.best_score,
+                "champion_score": champion.score,
+                "wall_seconds": time.perf_counter() - start,
+            }
+        )
+    return path
+
+
+def _jax_info() -> dict:
+    import jax
+
+    return {"version": jax.__version__, "devices": [str(d) for d in jax.devices()]}

@@ -1,0 +1,263 @@
+"""Experiment files (TOML): model, world, tasks, species hierarchy, fitness, operators, epochs,
+and, for a redesign, which species are frozen or seeded from which earlier run (DESIGN §7)::
+
+    format_version = 1
+    name = "motor"
+    epochs = 40
+    seed = 0
+
+    [model]                    # a model table (hcce.brain.model), inline
+    [world]                    # WorldConfig overrides: pair_steps, trials, hold_steps, ...
+    [evaluation]               # coverage, chunk_size, backend, champion_candidates, ...
+    [tasks]                    # task name -> strategy ("ss" | "os" | "any") or per-pair list
+    any = "any"
+    [measures]                 # agents of eq. (4)-(6): wm, choice, reward (each optional)
+    [ps]                       # defaults for the PS species (one per agent and per link)
+    size = 30
+    [species.CG1]              # CG species; PS entries only to override size/operators/seeds
+    members = ["PPC", "distance->PPC", "light->PPC"]
+    size = 30
+    fitness = { any = "E_tr" } # task -> expression (coevo's safe language)
+    secondary = "auto"         # DESIGN §5: floored fitness, then progress
+    seed = { run = "motor" }   # initial population from that run (subtree included)
+    frozen = "one"             # with from = "wm-ss": that run's champion, never varied
+
+Errors name the file, the line and what is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hcce.brain.model import ModelFileError, model_from_dict, parse_toml, where
+from hcce.coevo.spec import Operators
+from hcce.neural.spec import NetworkSpec
+from hcce.world.config import WorldConfig
+from hcce.world.protocol import strategy_id
+
+FORMAT_VERSION = 1
+TOP_KEYS = {
+    "format_version", "name", "description", "epochs", "seed", "model", "world",
+    "evaluation", "tasks", "measures", "ps", "species",
+}  # fmt: skip
+SPECIES_KEYS = {"members", "size", "fitness", "secondary", "operators", "seed", "frozen", "from"}
+EVAL_KEYS = {
+    "coverage", "chunk_size", "backend", "champion_candidates", "champion_lifetimes",
+    "lifetimes",
+}  # fmt: skip
+
+
+class ExperimentError(ValueError):
+    """An experiment that cannot be run; the one-line message names file, line and problem."""
+
+
+@dataclass(frozen=True)
+class SpeciesDecl:
+    """One species as the file declares it (sources not yet resolved)."""
+
+    name: str
+    kind: str  # "ps" | "cg"
+    size: int | None
+    members: tuple[str, ...] = ()
+    genome_length: int | None = None
+    fitness: dict | None = None
+    secondary: Any = None  # "auto" | None | task -> expr or list
+    operators: Operators = field(default_factory=Operators)
+    seed_run: str | None = None  # initial population from this run (evolves)
+    frozen: str | None = None  # "one" | "population", with from_run
+    from_run: str | None = None
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    coverage: str = "best"
+    chunk_size: int = 64
+    backend: str = "auto"
+    champion_candidates: int = 10
+    champion_lifetimes: int = 20
+    lifetimes: int = 1  # lifetimes per task per evaluation (mean of their measures)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    description: str
+    epochs: int
+    seed: int
+    model: NetworkSpec
+    world: WorldConfig
+    tasks: dict[str, tuple[int, ...]]  # task -> strategy id per pair
+    measures: dict[str, str | None]  # "wm" / "choice" / "reward" -> agent name
+    species: tuple[SpeciesDecl, ...]
+    evaluation: Evaluation
+    source: str = "<experiment>"
+    text: str = ""
+
+
+def _fail(source: str, text: str, needle: str, message: str) -> ExperimentError:
+    return ExperimentError(f"{where(source, text, needle)}: {message}")
+
+
+def _operators(table: Any, at: str) -> Operators:
+    if table is None:
+        return Operators()
+    if not isinstance(table, dict):
+        raise ExperimentError(f"{at}: operators must be a table")
+    names = {f.name for f in dataclasses.fields(Operators)}
+    unknown = sorted(set(table) - names)
+    if unknown:
+        raise ExperimentError(f"{at}: unknown operator {unknown[0]!r}")
+    try:
+        return Operators(**table)
+    except (TypeError, ValueError) as exc:
+        raise ExperimentError(f"{at}: {exc}") from None
+
+
+def _tasks(table: Any, world: WorldConfig, source: str, text: str) -> dict[str, tuple[int, ...]]:
+    if not isinstance(table, dict) or not table:
+        raise ExperimentError(f"{source}: [tasks] must name at least one task")
+    tasks = {}
+    for name, value in table.items():
+        try:
+            if isinstance(value, str):
+                tasks[name] = (strategy_id(value),) * world.n_pairs
+            elif isinstance(value, list) and len(value) == world.n_pairs:
+                tasks[name] = tuple(strategy_id(v) for v in value)
+            else:
+                raise ValueError(f"a strategy name or a list of {world.n_pairs} (one per pair)")
+        except ValueError as exc:
+            raise _fail(source, text, f"{name} =", f"task {name!r}: {exc}") from None
+    return tasks
+
+
+def _world(table: Any, source: str, text: str) -> WorldConfig:
+    if not isinstance(table, dict):
+        raise ExperimentError(f"{source}: [world] must be a table")
+    allowed = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps"}
+    for key in table:
+        if key not in allowed:
+            raise _fail(source, text, key, f"unknown world setting {key!r}")
+    try:
+        return WorldConfig(**table)
+    except (TypeError, ValueError) as exc:
+        raise _fail(source, text, "[world]", str(exc)) from None
+
+
+def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[SpeciesDecl, ...]:
+    ps_defaults = data.get("ps", {})
+    if not isinstance(ps_defaults, dict) or set(ps_defaults) - {"size", "operators"}:
+        raise _fail(source, text, "[ps]", "[ps] takes size and operators")
+    table = data.get("species")
+    if not isinstance(table, dict) or not table:
+        raise ExperimentError(f"{source}: an experiment needs [species.NAME] tables")
+    lengths = model.genome_lengths()
+    decls = []
+    for name, entry in table.items():
+        at = where(source, text, f"species.{name}" if "->" not in name else name)
+        if not isinstance(entry, dict):
+            raise ExperimentError(f"{at}: species {name!r} must be a table")
+        unknown = sorted(set(entry) - SPECIES_KEYS)
+        if unknown:
+            raise ExperimentError(f"{at}: species {name!r}: unknown key {unknown[0]!r}")
+        is_cg = "members" in entry
+        if not is_cg and name not in lengths:
+            raise ExperimentError(
+                f"{at}: species {name!r} has no members and is no agent or link of the model"
+            )
+        if is_cg and name in lengths:
+            raise ExperimentError(f"{at}: {name!r} is an agent or link; it cannot have members")
+        seed = entry.get("seed")
+        if seed is not None and (not isinstance(seed, dict) or set(seed) != {"run"}):
+            raise ExperimentError(f'{at}: species {name!r}: seed must be {{ run = "NAME" }}')
+        frozen = entry.get("frozen")
+        if frozen is not None and "from" not in entry:
+            raise ExperimentError(f'{at}: frozen species {name!r} needs from = "RUN"')
+        ops = entry.get("operators", ps_defaults.get("operators") if not is_cg else None)
+        decls.append(
+            SpeciesDecl(
+                name=name,
+                kind="cg" if is_cg else "ps",
+                size=entry.get("size", None if is_cg else ps_defaults.get("size")),
+                members=tuple(entry.get("members", ())),
+                genome_length=None if is_cg else lengths[name],
+                fitness=entry.get("fitness"),
+                secondary=entry.get("secondary", "auto" if "fitness" in entry else None),
+                operators=_operators(ops, at),
+                seed_run=seed["run"] if seed else None,
+                frozen=frozen,
+                from_run=entry.get("from"),
+            )
+        )
+    declared = {d.name for d in decls}
+    members = {m for d in decls for m in d.members}
+    for name in lengths:  # every agent and link not declared is a PS species with defaults
+        if name in members and name not in declared:
+            if "size" not in ps_defaults:
+                raise _fail(source, text, "[ps]", f"PS species {name!r} needs a size ([ps] size)")
+            decls.append(
+                SpeciesDecl(
+                    name=name,
+                    kind="ps",
+                    size=ps_defaults["size"],
+                    genome_length=lengths[name],
+                    operators=_operators(ps_defaults.get("operators"), source),
+                )
+            )
+    return tuple(decls)
+
+
+def experiment_from_text(text: str, source: str = "<experiment>") -> Experiment:
+    data = parse_toml(text, source) if isinstance(text, str) else text
+    for key in data:
+        if key not in TOP_KEYS:
+            raise _fail(source, text, key, f"unknown experiment key {key!r}")
+    if data.get("format_version", FORMAT_VERSION) != FORMAT_VERSION:
+        raise ExperimentError(f"{source}: format_version must be {FORMAT_VERSION}")
+    try:
+        model = model_from_dict(data.get("model", {}), source, text)
+    except ModelFileError as exc:
+        raise ExperimentError(str(exc)) from None
+    world = _world(data.get("world", {}), source, text)
+    evaluation = data.get("evaluation", {})
+    unknown = sorted(set(evaluation) - EVAL_KEYS)
+    if unknown:
+        raise _fail(source, text, unknown[0], f"unknown evaluation setting {unknown[0]!r}")
+    measures = data.get("measures", {})
+    agents = {a.name for a in model.agents}
+    for key, agent in measures.items():
+        if key not in ("wm", "choice", "reward"):
+            raise _fail(source, text, key, f"unknown measure agent {key!r} (wm, choice, reward)")
+        if agent not in agents:
+            raise _fail(
+                source, text, f'"{agent}"', f"measure {key!r} names unknown agent {agent!r}"
+            )
+    epochs, seed = data.get("epochs", 10), data.get("seed", 0)
+    for label, value in (("epochs", epochs), ("seed", seed)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+            raise _fail(source, text, label, f"{label} must be an integer >= 0, got {value!r}")
+    return Experiment(
+        name=data.get("name", Path(source).stem),
+        description=data.get("description", ""),
+        epochs=epochs,
+        seed=seed,
+        model=model,
+        world=world,
+        tasks=_tasks(data.get("tasks"), world, source, text),
+        measures={k: measures.get(k) for k in ("wm", "choice", "reward")},
+        species=_species(data, model, source, text),
+        evaluation=Evaluation(**evaluation),
+        source=source,
+        text=text,
+    )
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ExperimentError(f"{path}: cannot read the experiment ({exc.strerror})") from None
+    return experiment_from_text(text, str(path))
