@@ -100,6 +100,7 @@ def evolve(
     """Run (or resume) until ``n_epochs`` epochs are complete, checkpointing each one."""
     from .. import coevo
 
+    run._check_writable()
     state = load_state(run, engine)
     if state is None:
         state = coevo.init(engine, run.seed)

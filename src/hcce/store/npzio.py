@@ -64,7 +64,7 @@ def describe(arrays: Mapping[str, np.ndarray]) -> dict[str, dict]:
 
 
 def check_described(arrays: Mapping[str, np.ndarray], want: Mapping, path: object) -> None:
-    if list(arrays) != list(want):
+    if sorted(arrays) != sorted(want):
         raise fail(path, f"holds arrays {sorted(arrays)}, its record lists {sorted(want)}")
     for name, a in arrays.items():
         d = want[name]

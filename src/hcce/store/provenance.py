@@ -49,7 +49,8 @@ def git_info() -> dict:
     }
 
 
-def versions() -> dict[str, str | None]:
+@functools.cache
+def _versions() -> dict[str, str | None]:
     """hcce, Python and the numeric libraries (bit-identity is promised per XLA version)."""
     out: dict[str, str | None] = {"hcce": __version__, "python": platform.python_version()}
     for name in _VERSIONED:
@@ -71,7 +72,12 @@ def _cpu_model() -> str | None:
     return platform.processor() or None
 
 
-def machine() -> dict:
+def versions() -> dict[str, str | None]:
+    return dict(_versions())
+
+
+@functools.cache
+def _machine() -> dict:
     return {
         "platform": platform.platform(),
         "machine": platform.machine(),
@@ -79,6 +85,11 @@ def machine() -> dict:
         "cpu_count": os.cpu_count(),
         "hostname": platform.node(),
     }
+
+
+def machine() -> dict:
+    """Platform, CPU model and count, host name (read once per process)."""
+    return dict(_machine())
 
 
 def now() -> str:

@@ -126,10 +126,6 @@ class RunDir:
                 raise fail(
                     path, "directory is not empty and holds no hcce run; refusing to write into it"
                 )
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise fail(path, f"cannot create output directory ({e.strerror or e})") from e
         info = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -146,6 +142,10 @@ class RunDir:
             "resumes": [],
         }
         atomic.dumps(info, path / RUN_JSON)  # refuse un-JSON-able meta before writing
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise fail(path, f"cannot create output directory ({e.strerror or e})") from e
         run = cls(path, info, writable=True, keep=keep)
         run._acquire()
         atomic.sweep_temp_files(path)
