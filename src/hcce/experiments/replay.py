@@ -1,0 +1,110 @@
+"""Replaying a champion on fresh lifetimes: per-trial correctness, measures, the raw per-step
+record, for the CLI's ``hcce replay`` and for figures (DESIGN §5, §7; the paper's Figs. 5–6).
+
+Replay keys come from their own stream, never used by an epoch or by champion selection:
+``lifetime key = fold_in(fold_in(key(seed), REPLAY_STREAM), lifetime)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from hcce import store
+from hcce.brain.backend import resolve_backend
+from hcce.brain.rollout import RolloutConfig, lifetimes_jit
+from hcce.experiments.evaluator import make_reducer, measure_config
+from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
+from hcce.neural.params import build_params
+from hcce.world.protocol import strategy_schedule
+
+REPLAY_STREAM = 3  # run -> {0 epochs, 1 init, 2 champion, 3 replay} (docs/coevo.md)
+SCALARS = ("E_tr", "E_wm", "E_c", "E_r", "progress", "correct_pairs", "R_left", "R_right", "bumps")
+
+
+@dataclass(frozen=True)
+class Champion:
+    experiment: Experiment
+    genomes: dict[str, np.ndarray]  # PS species only, one genome each
+    source: str
+    record: dict
+
+
+def load(name_or_path: str) -> Champion:
+    """A champion file, a run directory, or the name of a shipped champion."""
+    file = store.load_champion(name_or_path)
+    text = file.meta.get("experiment_text")
+    if not text:
+        raise ExperimentError(f"{file.source}: champion has no experiment record to replay")
+    exp = experiment_from_text(text, f"{file.source} (experiment)")
+    lengths = exp.model.genome_lengths()
+    missing = [name for name in lengths if name not in file.genomes]
+    if missing:
+        raise ExperimentError(f"{file.source}: champion has no genome for {missing[0]!r}")
+    genomes = {name: np.asarray(file.genomes[name], np.float64).reshape(-1) for name in lengths}
+    return Champion(exp, genomes, file.source, file.record)
+
+
+@dataclass(frozen=True)
+class Replay:
+    task: str
+    trial_correct: np.ndarray  # [K, T] bool
+    measures: dict[str, np.ndarray]  # scalar measures, [K]
+    pairs: dict[str, np.ndarray]  # per-pair outcome, [K, 2T]
+    trace: dict[str, np.ndarray] | None  # per-step fields [steps, K, ...] and activations
+
+
+def replay(
+    champion: Champion,
+    task: str | Sequence[str] = "ss",
+    lifetimes: int = 10,
+    seed: int = 0,
+    lesion: Sequence[str] = (),
+    backend: str = "auto",
+    trace: bool = True,
+) -> Replay:
+    """``lifetimes`` fresh lifetimes of the champion under ``task`` (``ss``, ``os``, ``any``,
+    or one strategy per pair, e.g. a reversal), all in one batch."""
+    exp = champion.experiment
+    world = exp.world
+    schedule = strategy_schedule(task, world)
+    names = [a.name for a in exp.model.agents]
+    for agent in lesion:
+        if agent not in names:
+            raise ExperimentError(f"--lesion {agent!r}: no such agent (agents: {names})")
+    k = lifetimes
+    params = build_params(exp.model, {n: np.tile(g, (k, 1)) for n, g in champion.genomes.items()})
+    base = jax.random.fold_in(jax.random.key(seed), REPLAY_STREAM)
+    keys = jnp.stack([jax.random.fold_in(base, i) for i in range(k)])
+    mask = np.zeros((k, len(names)), np.float32)
+    for agent in lesion:
+        mask[:, names.index(agent)] = 1.0
+    mcfg = measure_config(exp)
+    record = tuple(dict.fromkeys((*mcfg.agents, *names)))
+    config = RolloutConfig(world=world, backend=resolve_backend(backend), record=record)
+    reduced, rec = lifetimes_jit(
+        params,
+        keys,
+        jnp.asarray(np.broadcast_to(schedule, (k, world.n_pairs))),
+        jnp.asarray(mask),
+        config,
+        make_reducer(exp),
+        trace,
+    )
+    reduced = jax.device_get(reduced)
+    label = task if isinstance(task, str) else ">".join(task)
+    flat = None
+    if trace:
+        fields, acts = jax.device_get(rec)
+        flat = {**fields, **{f"act/{a}": v for a, v in acts.items()}}
+    return Replay(
+        task=label,
+        trial_correct=np.asarray(reduced["trial_correct"]),
+        measures={m: np.asarray(reduced[m], np.float64) for m in SCALARS if m in reduced},
+        pairs={m: np.asarray(v) for m, v in reduced.items() if m.startswith("pair_")},
+        trace=flat,
+    )
