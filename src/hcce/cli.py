@@ -1,15 +1,21 @@
 """The ``hcce`` command line: thin, calls importable functions of the modules (DESIGN §1).
 
 XLA flags are set before JAX is imported (DESIGN §10), so nothing here imports JAX at module
-level; each command imports what it needs.
+level; each command imports what it needs. Bad input gets one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
+import json
+import sys
+from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.table import Table
+from rich.tree import Tree
 
 from hcce import __version__
 from hcce.xla_setup import configure_host_devices
@@ -21,13 +27,44 @@ app = typer.Typer(
     help="Hierarchical Cooperative CoEvolution of brain-inspired cognitive systems.",
 )
 console = Console()
+errors = Console(stderr=True)
 
-# Benchmarks live inside the package (DESIGN §2); name -> module with run(quick, devices, console).
+# Benchmarks live inside the package (DESIGN §2); name -> module with run(quick, console).
 BENCHMARKS = {
     "network": "hcce.bench.network",
     "world": "hcce.bench.world",
     "coevo": "hcce.coevo.bench",
 }
+
+
+def _fail(message: str) -> typer.Exit:
+    errors.print(f"[red]error:[/] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(2)
+
+
+def friendly(fn):
+    """Our input errors (all ValueError subclasses, and a missing native kernel) as one line."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from hcce.neural.native import NativeUnavailable
+
+        try:
+            return fn(*args, **kwargs)
+        except (ValueError, NativeUnavailable, FileNotFoundError, PermissionError) as exc:
+            raise _fail(str(exc)) from None
+
+    return wrapper
+
+
+def _sources(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--source {item!r}: expected NAME=PATH")
+        out[name] = path
+    return out
 
 
 @app.command()
@@ -45,14 +82,180 @@ def bench(
     """Run a benchmark and print throughput ratios measured side by side."""
     if name not in BENCHMARKS:
         known = ", ".join(BENCHMARKS)
-        console.print(f"[red]error:[/] unknown benchmark {name!r}; choose one of: {known}")
-        raise typer.Exit(2)
+        raise _fail(f"unknown benchmark {name!r}; choose one of: {known}")
     configure_host_devices(host_devices)
     module = importlib.import_module(BENCHMARKS[name])
     module.run(quick=quick, console=console)
 
 
+@app.command()
+@friendly
+def validate(experiment: str = typer.Argument(..., help="experiment file or shipped name")) -> None:
+    """Check an experiment file; print its species tree and the evaluation budget per epoch."""
+    from hcce.experiments.runner import resolve_experiment
+    from hcce.experiments.summary import epoch_budget, species_tree
+
+    exp = resolve_experiment(experiment)
+    root = species_tree(exp)
+    tree = Tree(f"[bold]{root.name}[/] (CG, {root.size}, {root.origin})")
+
+    def add(branch: Tree, node) -> None:
+        for child in node.children:
+            kind = "CG" if child.kind == "cg" else "PS"
+            sub = branch.add(f"{child.name} ({kind}, {child.size}, {child.origin})")
+            add(sub, child)
+
+    add(tree, root)
+    console.print(f"experiment [bold]{exp.name}[/]: {exp.description}")
+    console.print(tree)
+    budget = epoch_budget(exp)
+    for key, value in budget.items():
+        console.print(f"  {key.replace('_', ' ')}: {value:,}")
+    console.print(f"  tasks: {', '.join(exp.tasks)}; epochs: {exp.epochs}; seed: {exp.seed}")
+
+
+@app.command()
+@friendly
+def run(
+    experiment: str = typer.Argument(..., help="experiment file or shipped name (e.g. motor)"),
+    out: Path = typer.Option(None, help="run directory (default runs/NAME)"),
+    seed: int = typer.Option(None, help="override the experiment's seed"),
+    epochs: int = typer.Option(None, min=0, help="override the number of epochs"),
+    backend: str = typer.Option(None, help="brain backend: auto, jax or native"),
+    source: list[str] = typer.Option([], help="NAME=RUN_DIR for a source run (repeatable)"),
+    resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
+) -> None:
+    """Evolve an experiment, checkpointing every epoch; the champion is chosen at the end."""
+    from hcce.experiments.runner import resolve_experiment, run_experiment
+    from hcce.progress import EpochProgress
+
+    exp = resolve_experiment(experiment)
+    out = out or Path("runs") / exp.name
+    n = exp.epochs if epochs is None else epochs
+    with EpochProgress(console, exp.name, n) as progress:
+        champion = run_experiment(
+            experiment,
+            out,
+            seed=seed,
+            epochs=epochs,
+            backend=backend,
+            sources=_sources(source),
+            resume=resume,
+            on_epoch=progress.callback(),
+            command=" ".join(["hcce", *sys.argv[1:]]),
+        )
+    console.print(f"run finished: {out} (champion {champion})")
+
+
+@app.command()
+@friendly
+def resume(run_dir: Path = typer.Argument(..., help="an unfinished run directory")) -> None:
+    """Continue a killed run from its last complete epoch."""
+    from hcce import store
+    from hcce.experiments.runner import run_experiment
+    from hcce.progress import EpochProgress
+
+    rundir = store.RunDir.open(run_dir)
+    if rundir.status == "finished":
+        raise ValueError(f"{run_dir}: the run is finished; nothing to resume")
+    config = run_dir / "config.toml"
+    epochs = int(rundir.info.get("meta", {}).get("epochs", 0)) or None
+    with EpochProgress(console, rundir.name, epochs or 0) as progress:
+        champion = run_experiment(
+            config, run_dir, seed=rundir.seed, epochs=epochs, resume=True,
+            on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),
+        )  # fmt: skip
+    console.print(f"run finished: {run_dir} (champion {champion})")
+
+
+@app.command()
+@friendly
+def replay(
+    champion: str = typer.Argument(..., help="run directory, champion file or shipped name"),
+    task: str = typer.Option("ss", help="reward strategy: ss, os or any"),
+    lifetimes: int = typer.Option(10, min=1, help="fresh lifetimes to run"),
+    seed: int = typer.Option(0, help="seed of the replay lifetimes"),
+    lesion: list[str] = typer.Option([], help="silence this agent (repeatable)"),
+    backend: str = typer.Option("auto", help="brain backend: auto, jax or native"),
+    trace: Path = typer.Option(None, help="write the per-step record to this .npz"),
+    figure: Path = typer.Option(None, help="draw the paper's Fig. 5/6 layout to this file"),
+    as_json: bool = typer.Option(False, "--json", help="print the numbers as JSON"),
+) -> None:
+    """Run fresh lifetimes of a champion and print per-trial correctness and the measures."""
+    import numpy as np
+
+    from hcce.experiments import replay as rp
+
+    champ = rp.load(champion)
+    result = rp.replay(champ, task, lifetimes, seed, tuple(lesion), backend, trace=True)
+    success = result.trial_correct.mean(0)
+    later = result.trial_correct[:, 2:].all(1).mean() if result.trial_correct.shape[1] > 2 else None
+    numbers = {
+        "champion": champ.source,
+        "task": result.task,
+        "lesion": list(lesion),
+        "lifetimes": lifetimes,
+        "trial_success": [float(x) for x in success],
+        "all_trials_from_third": None if later is None else float(later),
+        "measures": {m: float(v.mean()) for m, v in result.measures.items()},
+    }
+    if trace:
+        np.savez_compressed(trace, **{k.replace("/", "__"): v for k, v in result.trace.items()})
+    if figure:
+        from hcce.viz.trials import trial_figure
+
+        trial_figure(result, champ.experiment.world).savefig(figure, dpi=110)
+    if as_json:
+        print(json.dumps(numbers))
+        return
+    table = Table(title=f"{champ.source}: {result.task.upper()} rewards, {lifetimes} lifetimes")
+    table.add_column("lifetime")
+    for t in range(result.trial_correct.shape[1]):
+        table.add_column(f"trial {t + 1}", justify="center")
+    for k, row in enumerate(result.trial_correct):
+        table.add_row(str(k), *("✓" if c else "·" for c in row))
+    table.add_row("success", *(f"{x:.0%}" for x in success))
+    console.print(table)
+    for m, v in numbers["measures"].items():
+        console.print(f"  {m}: {v:.4g}")
+    for path, what in ((trace, "trace"), (figure, "figure")):
+        if path:
+            console.print(f"  {what}: {path}")
+
+
+@app.command()
+@friendly
+def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three runs")) -> None:
+    """Stages 0, 1 and 2 at demo size, each seeding the next, then a replay figure."""
+    from hcce.experiments import replay as rp
+    from hcce.experiments.demo import demo as run_demo
+    from hcce.progress import EpochProgress
+    from hcce.viz.trials import trial_figure
+
+    def progress_for(name: str):
+        holder = {}
+
+        def on_epoch(state, log):  # one progress line per epoch, no live bar across stages
+            holder.setdefault("p", EpochProgress(console, name, 0)).callback()(state, log)
+
+        return on_epoch
+
+    champions = run_demo(out, progress_for, say=console.print)
+    champ = rp.load(str(champions["demo-redesign"]))
+    figures = []
+    for task in ("os", "ss"):
+        result = rp.replay(champ, task, lifetimes=10)
+        path = out / f"demo-redesign-{task}.png"
+        trial_figure(result, champ.experiment.world).savefig(path, dpi=110)
+        figures.append(path)
+        rate = result.trial_correct.mean()
+        console.print(f"{task.upper()} rewards: {rate:.0%} of trials correct over 10 lifetimes")
+    console.print(f"runs in {out}: {', '.join(champions)}")
+    console.print(f"figures: {', '.join(map(str, figures))}")
+
+
 def main() -> None:
+    configure_host_devices(2)
     app()
 
 
