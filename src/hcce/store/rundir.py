@@ -148,9 +148,15 @@ class RunDir:
             raise fail(path, f"cannot create output directory ({e.strerror or e})") from e
         run = cls(path, info, writable=True, keep=keep)
         run._acquire()
-        atomic.sweep_temp_files(path)
-        atomic.write_text(path / CONFIG, config_text)
-        atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
+        try:
+            if _is_run(path):  # another process created one between our check and the lock
+                raise fail(path, "another process started a run here meanwhile; refusing")
+            atomic.sweep_temp_files(path)
+            atomic.write_text(path / CONFIG, config_text)
+            atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
+        except BaseException:
+            run.close()
+            raise
         return run
 
     @classmethod
@@ -164,13 +170,25 @@ class RunDir:
         """Open an unfinished run to continue it (``hcce resume RUN``)."""
         path = Path(path)
         info = cls._read_info(path)
-        if info.get("status") == "finished":
+        if info.get("status") == "finished":  # before the lock: a finished run is not touched
             raise fail(path, "holds a finished run; there is nothing to resume")
         run = cls(path, info, writable=True, keep=keep)
         run._acquire()
-        atomic.sweep_temp_files(path)
-        atomic.sweep_temp_files(run.checkpoints.directory)
-        latest = run.checkpoints.epochs()
+        try:
+            run._start_resume()
+        except BaseException:
+            run.close()
+            raise
+        return run
+
+    def _start_resume(self) -> None:
+        # read under the lock: the run may have been finished since it was first looked at
+        self.info = info = self._read_info(self.path)
+        if info.get("status") == "finished":
+            raise fail(self.path, "holds a finished run; there is nothing to resume")
+        atomic.sweep_temp_files(self.path)
+        atomic.sweep_temp_files(self.checkpoints.directory)
+        latest = self.checkpoints.epochs()
         info["resumes"] = [
             *info.get("resumes", []),
             {
@@ -181,8 +199,7 @@ class RunDir:
                 **provenance(),
             },
         ]
-        run._write_info()
-        return run
+        self._write_info()
 
     @staticmethod
     def _read_info(path: Path) -> dict:
