@@ -4,6 +4,9 @@ then the accumulator against the oracle on random traces and on real scripted wo
 
 from __future__ import annotations
 
+from functools import partial
+
+import brain_cases
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,6 +21,8 @@ from hcce.brain.measures import (
     update,
 )
 from hcce.brain.measures_reference import reference_measures, reference_pattern_measure
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.neural.params import build_params
 from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.env import take
@@ -65,23 +70,14 @@ def hand_trace(config, pairs, bumps_at=()):
             chose = s.get("at") == k
             choice = s["side"] if chose else choice
             ramp = k / (m - 1) if s.get("at") is None else min(1.0, k / s["at"])
-            rows.append(
-                dict(
-                    pair=p,
-                    phase=phase,
-                    cue_side=s["cue"],
-                    correct_side=s["correct"],
-                    choice=choice,
-                    chose=chose,
-                    rewarded=choice != NONE and s["correct"] in (BOTH, choice),
-                    reward=float(phase == P.REWARD),
-                    bump=p * m + k in bumps_at,
-                    progress=1.0 if choice != NONE else s.get("peak", 0.5) * ramp,
-                    pair_end=k == m - 1,
-                )
-            )
-    dtypes = dict(reward=np.float32, progress=np.float32, chose=bool, rewarded=bool, bump=bool)
-    dtypes.update(pair_end=bool)
+            good = choice != NONE and s["correct"] in (BOTH, choice)
+            progress = 1.0 if choice != NONE else s.get("peak", 0.5) * ramp
+            row = dict(pair=p, phase=phase, cue_side=s["cue"], correct_side=s["correct"])
+            row |= dict(choice=choice, chose=chose, rewarded=good, reward=float(phase == P.REWARD))
+            row |= dict(bump=p * m + k in bumps_at, progress=progress, pair_end=k == m - 1)
+            rows.append(row)
+    dtypes = dict(reward=np.float32, progress=np.float32)
+    dtypes |= dict.fromkeys(("chose", "rewarded", "bump", "pair_end"), bool)
     return {key: np.array([r[key] for r in rows], dtypes.get(key, np.int32)) for key in RECORD_KEYS}
 
 
@@ -135,21 +131,10 @@ def test_e_tr_by_hand() -> None:
     # R_left = (10 + 10) / (T·10 = 20) = 1; R_right = 5 / 20 = 0.25; B = 5 bumps in 2·T·M = 80
     # steps: (1 − sqrt(5/80))^3 = (1 − 0.25)^3 = 0.421875; E_tr = 1 · 0.25 · 0.421875.
     trace = hand_trace(CFG, PAIRS, bumps_at={3, 4, 25, 47, 61})
-    check(
-        trace,
-        hand_acts(trace, flat()),
-        dict(
-            R_left=1.0,
-            R_right=0.25,
-            bumps=5,
-            E_tr=0.10546875,
-            correct_pairs=0.75,
-            trial_correct=[True, False],
-            pair_choice=[L, R, L, L],
-            pair_rewarded=[True, True, False, True],
-            pair_reward=[10, 5, 0, 10],
-        ),
-    )
+    expected = dict(R_left=1.0, R_right=0.25, bumps=5, E_tr=0.10546875, correct_pairs=0.75)
+    expected |= dict(trial_correct=[True, False], pair_choice=[L, R, L, L])
+    expected |= dict(pair_rewarded=[True, True, False, True], pair_reward=[10, 5, 0, 10])
+    check(trace, hand_acts(trace, flat()), expected)
 
 
 def test_one_hot_patterns_by_hand() -> None:
@@ -223,8 +208,14 @@ def test_e_c_buffers_a_pair_until_its_choice() -> None:
         return E[neuron[r["pair"]]] * (early or r["pair"] == 2)
 
     acts = hand_acts(trace, dict(PFC=lambda r: JUNK, PM=pm, VTA=lambda r: JUNK))
-    fast, _ = check(trace, acts, dict(E_c=0.1875, correct_pairs=0.75, pair_choice=[L, R, NONE, L]))
+    fast, ref = check(
+        trace, acts, dict(E_c=0.1875, correct_pairs=0.75, pair_choice=[L, R, NONE, L])
+    )
     assert fast["pair_progress"][2] == pytest.approx(0.6)
+    # The oracle derives `chose` and `rewarded` when a trace (the rollout's) lacks them.
+    bare = {k: v for k, v in trace.items() if k not in ("chose", "rewarded")}
+    for key, value in reference_measures(bare, acts, CFG).items():
+        np.testing.assert_array_equal(value, ref[key], err_msg=key)
 
 
 def test_e_r_counts_only_reward_steps() -> None:
@@ -246,7 +237,8 @@ def test_any_strategy_counts_rewards_by_cue_side() -> None:
 
 
 def test_progress_is_the_mean_of_each_pairs_furthest() -> None:
-    # Furthest progress per pair: 1 (chose), .5, .25, 0 -> mean 0.4375.
+    # Furthest progress per pair: 1 (chose), .9 (reached at k = 5, then the running value
+    # falls back, which must not lower it), .25, 0 -> mean 0.5375.
     pairs = [
         dict(cue=L, correct=L, at=8, side=R),
         dict(cue=R, correct=R, at=None, side=None, peak=0.5),
@@ -254,7 +246,6 @@ def test_progress_is_the_mean_of_each_pairs_furthest() -> None:
         dict(cue=L, correct=L, at=None, side=None, peak=0.0),
     ]
     trace = hand_trace(CFG, pairs)
-    # A running value that falls back must not lower the pair's furthest point.
     trace["progress"][25] = 0.9
     check(
         trace,
@@ -288,7 +279,7 @@ def test_steps_past_the_lifetime_count_for_nothing() -> None:
         np.testing.assert_allclose(ref[key], a[key], rtol=1e-5, atol=1e-7, err_msg=key)
 
 
-# ---- on-the-fly vs reference on random and real traces ----------------------------------
+# On-the-fly vs the reference on random and real traces.
 
 
 def random_pairs(rng, config):
@@ -400,3 +391,23 @@ def test_one_compiled_accumulator_serves_every_strategy() -> None:
         run_acc(trace, structured_acts(rng, trace, SIZES), CFG, SIZES)
         sizes.append(run_acc._cache_size())
     assert sizes[0] == sizes[1] == sizes[2]
+
+
+def test_the_closed_loop_reduction_matches_the_reference_on_its_own_trace() -> None:
+    # The brain rollout's reducer (activations a(t+1) with step t's info) against the oracle
+    # fed the same run's full trace: the on-the-fly path sees what the trace records.
+    spec, world = brain_cases.SPEC, brain_cases.WORLD
+    config = MeasureConfig.for_world(world, wm_agent="A", c_agent="SC", r_agent="A")
+    n = {name: spec.agent(name).n_e for name in config.agents}
+    reducer = Reducer(
+        partial(init_accumulator, config, n), update, partial(finalize, config=config)
+    )
+    keys, schedule, lesion = brain_cases.inputs()
+    run = RolloutConfig(world=world, backend="jax", record=config.agents)
+    params = build_params(spec, brain_cases.genomes(1))  # one with bumps, E_wm > 0.01
+    out, (info, acts) = lifetimes_jit(params, keys, schedule, lesion, run, reducer, True)
+    column = lambda d, b: {k: np.asarray(v[:, b]) for k, v in d.items()}  # noqa: E731
+    for b in range(brain_cases.B):
+        ref = reference_measures(column(info, b), column(acts, b), config)
+        assert_match({k: np.asarray(v[b]) for k, v in out.items()}, ref)
+    assert np.asarray(out["E_wm"]).max() > 0.01 and np.asarray(out["bumps"]).max() > 0

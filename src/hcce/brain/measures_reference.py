@@ -4,7 +4,8 @@ Written straight from DESIGN §5 with obvious loops and float64, with no accumul
 the steps of each state, then averages. :mod:`hcce.brain.measures` (the on-the-fly path) must
 match it. ``trace`` maps the world's ``info`` keys to arrays [steps]; ``activations`` maps an
 agent to its excitatory activations [steps, N], row t paired with step t (see the timing note
-of :mod:`hcce.brain.measures`).
+of :mod:`hcce.brain.measures`). A trace without ``chose`` or ``rewarded`` (e.g. the rollout's
+full trace) gets them derived from ``choice`` and ``correct_side``.
 """
 
 from __future__ import annotations
@@ -42,6 +43,13 @@ def reference_measures(
     """The same keys as :func:`hcce.brain.measures.finalize`, from the whole trace."""
     tr = {k: np.asarray(v) for k, v in trace.items()}
     steps = len(tr["pair"])
+    if "chose" not in tr:  # the choice is made at the step where it first appears in its pair
+        new_pair = np.r_[True, tr["pair"][1:] != tr["pair"][:-1]]
+        before = np.r_[NO_CHOICE, tr["choice"][:-1]]
+        tr["chose"] = (tr["choice"] != NO_CHOICE) & (new_pair | (before == NO_CHOICE))
+    if "rewarded" not in tr:
+        c, side = tr["choice"], tr["correct_side"]
+        tr["rewarded"] = (c != NO_CHOICE) & ((side == BOTH) | (c == side))
     n_pairs = config.n_pairs
     in_life = [t for t in range(steps) if 0 <= tr["pair"][t] < n_pairs]
 
