@@ -210,7 +210,11 @@ def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[Sp
 
 
 def experiment_from_text(text: str, source: str = "<experiment>") -> Experiment:
-    data = parse_toml(text, source) if isinstance(text, str) else text
+    """Parse and validate an experiment file's text (``source`` names it in errors)."""
+    try:
+        data = parse_toml(text, source)
+    except ModelFileError as exc:
+        raise ExperimentError(str(exc)) from None
     for key in data:
         if key not in TOP_KEYS:
             raise _fail(source, text, key, f"unknown experiment key {key!r}")

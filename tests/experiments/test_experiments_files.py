@@ -1,0 +1,95 @@
+"""Experiment files: the shipped ones parse and hold DESIGN §7's hierarchy; bad files get a
+one-line error naming file, line and problem; the secondary score follows DESIGN §5."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from experiment_cases import STAGE_1, write
+
+from hcce.experiments.build import floored, secondary_for
+from hcce.experiments.runner import builtin_experiments, prepare, resolve_experiment
+from hcce.experiments.spec import ExperimentError, experiment_from_text
+from hcce.experiments.summary import epoch_budget, species_tree
+
+
+def test_shipped_experiments_parse() -> None:
+    names = builtin_experiments()
+    for stage in ("motor", "wm-ss", "wm-os", "redesign"):
+        assert stage in names and f"demo-{stage}" in names
+        resolve_experiment(stage)
+        resolve_experiment(f"demo-{stage}")
+
+
+def test_redesign_is_the_papers_fig4() -> None:
+    exp = resolve_experiment("redesign")
+    decl = {d.name: d for d in exp.species}
+    assert decl["CG6"].members == ("CG1", "CG2", "CG3", "CG4", "CG5")
+    assert decl["CG2"].members == ("PFC", "PPC->PFC", "PFC->M1", "VTA->PFC", "PFC->PM")
+    assert decl["CG4"].members == ("PM", "PM->M1")
+    assert decl["CG5"].members == ("VTA", "reward->VTA", "VTA->PM")
+    assert decl["CG6"].fitness == {
+        "os": "E_tr * sqrt(E_wm * E_c * E_r)",
+        "ss": "E_tr * sqrt(E_wm * E_c * E_r)",
+    }
+    assert (decl["CG1"].frozen, decl["CG1"].from_run) == ("one", "wm-ss")
+    assert decl["CG2"].seed_run == "wm-ss"
+    sizes = {d.name: d.size for d in exp.species}
+    assert sizes["CG6"] == 400 and sizes["CG2"] == sizes["CG4"] == sizes["CG5"] == 300
+    assert sizes["PM"] == sizes["VTA->PM"] == 200 and exp.epochs == 70
+    assert exp.model.n_synapses == 14194
+    tree = species_tree(exp)
+    assert [c.name for c in tree.children] == ["CG1", "CG2", "CG3", "CG4", "CG5"]
+    assert tree.children[0].size == 1 and tree.children[0].origin == "frozen (one) from wm-ss"
+
+
+def test_epoch_budget_by_hand() -> None:
+    exp = experiment_from_text(STAGE_1, "s1.toml")
+    # top 5 assemblies; coverage of G (4) + A, distance->A, light->A (4 each) + SC, A->SC (4)
+    budget = epoch_budget(exp)
+    assert budget["top_assemblies"] == 5
+    assert budget["max_coverage"] == 4 + 3 * 4 + 2 * 4
+    assert budget["max_assembly_steps"] == (5 + 24) * 1 * 2 * 40
+
+
+def test_auto_secondary_score() -> None:
+    assert floored("E_tr * sqrt(E_wm)") == "max(E_tr, 0.001) * sqrt(max(E_wm, 0.001))"
+    exp = experiment_from_text(STAGE_1, "s1.toml")
+    top = next(d for d in exp.species if d.name == "top")
+    assert secondary_for(top) == {"ss": ["max(E_tr, 0.001)", "progress"]}
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (("epochs = 2", "epochs = -1"), r"s1\.toml:\d+: epochs must be an integer >= 0"),
+        (('ss = "ss"', 'ss = "sometimes"'), r"s1\.toml:\d+: task 'ss': unknown strategy"),
+        (("[species.G]", "[species.G]\ncolour = 3"), r"species 'G': unknown key 'colour'"),
+        (('"A", "distance->A"', '"A", "sonar->A"'), r"species 'G' lists|unknown|sonar"),
+        (("size = 5", "size = 0"), r"population size must be >= 1"),
+        (('"A->SC"]', '"A->SC", "X"]'), r"'X'"),
+        (("pair_steps = 40", "pair_steps = 3"), r"pair_steps .* must be longer than the cue"),
+        (("[world]", "[world]\nlength = 2"), r"s1\.toml:\d+: unknown world setting 'length'"),
+        (("[species.G]", "[species.G]\nfrozen = 'one'"), r"frozen species 'G' needs from"),
+    ],
+)
+def test_bad_experiment_files(tmp_path: Path, change, message) -> None:
+    text = STAGE_1.replace(*change)
+    assert text != STAGE_1
+    path = write(tmp_path, "s1", text)
+    with pytest.raises(ValueError, match=message) as info:
+        prepare(resolve_experiment(path), {})
+    assert "\n" not in str(info.value)
+
+
+def test_unknown_measure_in_fitness_is_refused(tmp_path: Path) -> None:
+    text = STAGE_1.replace('ss = "E_tr" }', 'ss = "E_tr * E_wm" }')  # no wm agent declared
+    with pytest.raises(ExperimentError, match="E_wm"):
+        prepare(resolve_experiment(write(tmp_path, "s1", text)), {})
+
+
+def test_malformed_toml_names_the_line(tmp_path: Path) -> None:
+    path = write(tmp_path, "s1", STAGE_1.replace('name = "s1"', 'name = "s1'))
+    with pytest.raises(ExperimentError, match=r"s1\.toml: malformed TOML: .*line 3"):
+        resolve_experiment(path)
