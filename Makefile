@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.hcce-installed
 
-.PHONY: test lint format bench clean
+.PHONY: test demo lint format bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,10 @@ lint: $(STAMP)
 
 test: lint
 	$(PY) -m pytest -n 2 -q
+
+# Stages 0, 1 and 2 at demo size, each seeding the next, then replay figures (runs/demo).
+demo: $(STAMP)
+	$(VENV)/bin/hcce demo --out runs/demo
 
 format: $(STAMP)
 	$(VENV)/bin/ruff format src tests benchmarks
