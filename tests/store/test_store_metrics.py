@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sqlite3
 
@@ -52,8 +53,8 @@ def test_append_and_read_back(tmp_path) -> None:
         assert got["t1"] == {"E_tr": 2.5, "E_wm": 0.25} and math.isnan(got["t2"]["E_tr"])
         assert db.species("nobody")["epoch"].shape == (0,)
     # readable by plain sqlite3, and read-only by the store
-    rows = sqlite3.connect(tmp_path / "m.sqlite").execute("SELECT COUNT(*) FROM species").fetchone()
-    assert rows == (8,)
+    with contextlib.closing(sqlite3.connect(tmp_path / "m.sqlite")) as conn:
+        assert conn.execute("SELECT COUNT(*) FROM species").fetchone() == (8,)
     with Metrics(tmp_path / "m.sqlite", readonly=True) as ro:
         assert len(ro.rows("epochs")) == 4
         with pytest.raises(StoreError, match="cannot write epoch"):

@@ -181,3 +181,9 @@ def test_unwritable_output_directory(tmp_path) -> None:
         for p in sorted(base.rglob("*"), reverse=True):
             p.rmdir() if p.is_dir() else p.unlink()
         base.rmdir()
+
+
+def test_importing_the_store_does_not_import_jax() -> None:
+    """The CLI sets XLA flags before JAX is imported (DESIGN §10), and may import the store."""
+    code = "import sys, hcce.store; sys.exit('jax' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0

@@ -65,7 +65,7 @@ class Metrics:
             if readonly:
                 if not self.path.is_file():
                     raise fail(self.path, "metrics database is missing")
-                uri = f"file:{self.path}?mode=ro"
+                uri = self.path.resolve().as_uri() + "?mode=ro"  # as_uri escapes ? and #
                 self.conn = sqlite3.connect(uri, uri=True)
             else:
                 self.conn = sqlite3.connect(self.path)
