@@ -21,7 +21,12 @@ import jax
 import jaxlib
 
 TARGET = "hcce_brain_step"
-FLAGS = ("-O3", "-march=native", "-ffast-math", "-fopenmp", "-shared", "-fPIC", "-std=c++17")
+# Compiled with -ffast-math but linked without it: GCC < 13 links crtfastmath.o into a shared
+# library built with -ffast-math, whose constructor turns on flush-to-zero for the whole
+# process on load -- silently changing float semantics for NumPy, JAX and everything else.
+COMPILE_FLAGS = ("-O3", "-march=native", "-ffast-math", "-fopenmp", "-fPIC", "-std=c++17")
+LINK_FLAGS = ("-shared", "-fopenmp")
+FLAGS = COMPILE_FLAGS + LINK_FLAGS
 
 
 class NativeUnavailable(RuntimeError):
@@ -61,17 +66,24 @@ def _compile(source: Path, out: Path, compiler: str) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
+    obj = tmp[:-3] + ".o"
     lanes = native_lanes(_cpu_flags())
-    cmd = [compiler, *FLAGS, f"-DHCCE_LANES={lanes}", "-isystem", include, str(source), "-o", tmp]
+    defines = (f"-DHCCE_LANES={lanes}", "-isystem", include)
+    steps = (
+        [compiler, *COMPILE_FLAGS, *defines, "-c", str(source), "-o", obj],
+        [compiler, *LINK_FLAGS, obj, "-o", tmp],
+    )
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
-            raise NativeUnavailable(f"compiling the native kernel failed: {last}")
+        for cmd in steps:
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+            if proc.returncode != 0:
+                last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+                raise NativeUnavailable(f"compiling the native kernel failed: {last}")
         os.replace(tmp, out)
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        for path in (tmp, obj):
+            if os.path.exists(path):
+                os.unlink(path)
 
 
 def load() -> ctypes.CDLL:
