@@ -101,6 +101,7 @@ def replay(
     if trace:
         fields, acts = jax.device_get(rec)
         flat = {**fields, **{f"act/{a}": v for a, v in acts.items()}}
+        flat["trial"] = np.asarray(fields["pair"]) // 2
     return Replay(
         task=label,
         trial_correct=np.asarray(reduced["trial_correct"]),

@@ -1,0 +1,68 @@
+"""``hcce run`` killed for real mid-run, then ``hcce resume``: the same champion and final
+populations as an uninterrupted run with the same seed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from experiment_cases import STAGE_1, STAGE_2, write
+
+from hcce import store
+
+HCCE = [sys.executable, "-m", "hcce.cli"]
+
+
+def _env() -> dict:
+    return {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
+def test_kill_and_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    path = write(tmp_path, "s1", STAGE_1.replace("epochs = 2", "epochs = 4"))
+    clean, killed = tmp_path / "clean", tmp_path / "killed"
+    subprocess.run([*HCCE, "run", str(path), "--out", str(clean)], check=True, env=_env(),
+                   capture_output=True)  # fmt: skip
+    proc = subprocess.Popen([*HCCE, "run", str(path), "--out", str(killed)], env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if (killed / "checkpoints" / "epoch_000002.json").exists():
+            break
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        pytest.fail("the run ended before it could be killed")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert store.RunDir.open(killed).status == "running"
+    resumed = subprocess.run([*HCCE, "resume", str(killed)], env=_env(), capture_output=True,
+                             text=True)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr
+    a = store.RunDir.open(clean).load_latest()
+    b = store.RunDir.open(killed).load_latest()
+    assert a.epoch == b.epoch == 4
+    for name, array in a.arrays.items():
+        assert np.array_equal(array, b.arrays[name], equal_nan=True), name
+    ca, cb = store.load_champion(clean), store.load_champion(killed)
+    for name, genome in ca.genomes.items():
+        assert np.array_equal(genome, cb.genomes[name])
+    again = subprocess.run([*HCCE, "resume", str(killed)], env=_env(), capture_output=True,
+                           text=True)  # fmt: skip
+    assert again.returncode == 2 and "finished" in again.stderr
+
+
+def test_frozen_species_missing_from_the_source(tmp_path: Path) -> None:
+    from hcce.experiments.runner import run_experiment
+
+    s1 = STAGE_1.replace('"distance->A", "light->A", "A->SC"]', '"distance->A", "A->SC"]')
+    s1 = s1.replace('["A", "distance->A", "light->A"]', '["A", "distance->A"]')
+    run_experiment(write(tmp_path, "s1", s1.replace("epochs = 2", "epochs = 1")),
+                   tmp_path / "runs" / "s1")  # fmt: skip
+    message = "frozen species 'light->A' is missing from run 's1'"
+    with pytest.raises(ValueError, match=message):
+        run_experiment(write(tmp_path, "s2", STAGE_2), tmp_path / "runs" / "s2")
