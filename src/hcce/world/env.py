@@ -26,7 +26,12 @@ from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.maze import build_maze
 from hcce.world.robot import clean_action, move
-from hcce.world.sensors import distance_readings, sensor_frames, source_readings
+from hcce.world.sensors import (
+    distance_readings,
+    fusion_fence,
+    sensor_frames,
+    source_readings,
+)
 
 N_OBS = 24  # distance[8], light[8], reward[8]
 DEFAULT_CONFIG = WorldConfig()
@@ -57,15 +62,15 @@ def _geometry(config: WorldConfig):
 
 
 def take(table: jax.Array, i: jax.Array) -> jax.Array:
-    """``table[i]`` along the leading axis as a one-hot select, clamped to the last row.
+    """``table[i]`` along the leading axis, clamped to the last row, as a chain of selects.
 
-    Under ``vmap`` an index becomes a gather, which XLA:CPU runs far slower than a select over
-    these tiny tables (2 sides, 2·T pairs).
+    Under ``vmap`` an index becomes a gather (and a one-hot sum a reduction), both far slower
+    on XLA:CPU than these few fused selects over tiny tables (2 sides, 2·T pairs).
     """
-    n = table.shape[0]
-    hot = jnp.arange(n) == jnp.minimum(i, n - 1)
-    hot = hot.reshape((n,) + (1,) * (table.ndim - 1))
-    return jnp.sum(jnp.where(hot, table, jnp.zeros((), table.dtype)), axis=0)
+    out = table[-1]
+    for row in range(table.shape[0] - 2, -1, -1):
+        out = jnp.where(i <= row, table[row], out)
+    return out
 
 
 def _pair_values(state: EnvState, params: P.EnvParams):
@@ -91,10 +96,15 @@ def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
     reward = source_readings(
         state.pos, state.heading, take(sources, side), in_reward, r, s.light_d0, frames
     )
-    clean = jnp.concatenate([dist, light, reward])
-    noisy = jnp.clip(clean + s.noise_sigma * jax.random.normal(key, (N_OBS,)), 0.0, 1.0)
+    noise = fusion_fence(s.noise_sigma * jax.random.normal(key, (N_OBS,)))
     parked = (state.phase == P.PARKED) | state.done
-    return jnp.where(parked, 0.0, noisy).astype(jnp.float32)
+    # Noise, clip and parking per block, then one concatenate as the last op: a concatenate
+    # inside the fused kernel made XLA:CPU evaluate it element by element (measured ~2x).
+    blocks = [
+        jnp.where(parked, 0.0, jnp.clip(block + noise[8 * i : 8 * i + 8], 0.0, 1.0))
+        for i, block in enumerate((dist, light, reward))
+    ]
+    return jnp.concatenate(blocks).astype(jnp.float32)
 
 
 def reset(

@@ -60,9 +60,25 @@ def wall_distances_sq(pos: jnp.ndarray, walls: np.ndarray) -> jnp.ndarray:
     return dx * dx + dy * dy
 
 
+def min_wall_distance_sq(pos: jnp.ndarray, walls: np.ndarray) -> jnp.ndarray:
+    """Squared distance from ``pos`` (2,) to the nearest wall: :func:`wall_distances_sq`'s min.
+
+    The walls are static, so the loop unrolls at trace time into one fused kernel with each
+    wall's numbers as constants (much faster under ``vmap`` on XLA:CPU than the broadcast).
+    """
+    best = jnp.asarray(jnp.inf, jnp.float32)
+    for (ax, ay), (bx, by) in np.asarray(walls, np.float32).tolist():
+        ex, ey = bx - ax, by - ay
+        px, py = pos[0] - ax, pos[1] - ay
+        s = jnp.clip((px * ex + py * ey) * (1.0 / (ex * ex + ey * ey)), 0.0, 1.0)
+        dx, dy = px - s * ex, py - s * ey
+        best = jnp.minimum(best, dx * dx + dy * dy)
+    return best
+
+
 def overlaps(pos: jnp.ndarray, walls: np.ndarray, robot: RobotConfig) -> jnp.ndarray:
     """Whether a body centred at ``pos`` overlaps any wall (touching is allowed)."""
-    return jnp.any(wall_distances_sq(pos, walls) < np.float32(robot.radius) ** 2)
+    return min_wall_distance_sq(pos, walls) < np.float32(robot.radius) ** 2
 
 
 def move(

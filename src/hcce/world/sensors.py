@@ -7,8 +7,8 @@ counter-clockwise from the heading: 0 front, 1 front-left, 2 left, 3 back-left, 
 
 - distance: a ray from the sensor along its direction; ``clip(1 − d/range, 0, 1)`` with d the
   distance to the nearest wall hit (0 when nothing is hit within range). All 8 rays are cast
-  against all wall segments at once (one broadcast, no loop); ``ray_distances`` is the
-  kernel.
+  against all wall segments (``ray_distances``: the walls are static data, unrolled into one
+  fused kernel).
 - light: ``max(0, cos φ) / (1 + (d/d0)^2)``, clipped to [0, 1], with d and φ the distance and
   angle from the sensor (position and direction) to the source. Walls do not occlude light: the
   lamps sit on the stem walls, the reward sources on the far wall, both facing the inside.
@@ -60,8 +60,29 @@ def ray_distances(frames: Frames, walls: np.ndarray) -> jax.Array:
     """Distance along each ray to its first wall (S, 2, 2) hit, (8,); inf if none.
 
     Ray ``o + t·u`` meets segment ``a + s·e`` where ``t = (w×e)/(u×e)``, ``s = (w×u)/(u×e)``,
-    ``w = a − o``. Walls on the leading axis so the min runs over a major axis.
+    ``w = a − o``, for ``t ≥ 0`` and ``0 ≤ s ≤ 1``. The walls are static data, so the loop
+    over them unrolls at trace time into one fused elementwise kernel over the 8 rays with
+    each wall's numbers as constants: measured 12x faster under ``vmap`` on XLA:CPU than the
+    (walls × rays) broadcast of :func:`ray_distances_reference`, which it must match.
     """
+    walls = np.asarray(walls, np.float32)
+    best = jnp.full(frames.ux.shape, jnp.inf, jnp.float32)
+    for (ax, ay), (bx, by) in walls.tolist():
+        ex, ey = bx - ax, by - ay
+        wx, wy = ax - frames.ox, ay - frames.oy
+        denom = frames.ux * ey - frames.uy * ex
+        parallel = jnp.abs(denom) < 1e-12
+        inv = 1.0 / jnp.where(parallel, 1.0, denom)
+        t = (wx * ey - wy * ex) * inv  # distance along the ray (u is a unit vector)
+        s = (wx * frames.uy - wy * frames.ux) * inv  # position along the segment
+        # The sensor is on the body surface, which may touch a wall: accept t a hair below 0.
+        hit = ~parallel & (t >= -1e-6) & (s >= 0.0) & (s <= 1.0)
+        best = jnp.minimum(best, jnp.where(hit, jnp.maximum(t, 0.0), jnp.inf))
+    return best
+
+
+def ray_distances_reference(frames: Frames, walls: np.ndarray) -> jax.Array:
+    """:func:`ray_distances` as one (walls × rays) broadcast: the readable reference."""
     walls = np.asarray(walls, np.float32)
     ax, ay = walls[:, 0, 0, None], walls[:, 0, 1, None]  # (S, 1)
     ex, ey = walls[:, 1, 0, None] - ax, walls[:, 1, 1, None] - ay
@@ -69,11 +90,23 @@ def ray_distances(frames: Frames, walls: np.ndarray) -> jax.Array:
     denom = frames.ux * ey - frames.uy * ex
     parallel = jnp.abs(denom) < 1e-12
     inv = 1.0 / jnp.where(parallel, 1.0, denom)
-    t = (wx * ey - wy * ex) * inv  # distance along the ray (u is a unit vector)
-    s = (wx * frames.uy - wy * frames.ux) * inv  # position along the segment
-    # The sensor is on the body surface, which may touch a wall: accept t a hair below 0.
+    t = (wx * ey - wy * ex) * inv
+    s = (wx * frames.uy - wy * frames.ux) * inv
     hit = ~parallel & (t >= -1e-6) & (s >= 0.0) & (s <= 1.0)
     return jnp.min(jnp.where(hit, jnp.maximum(t, 0.0), jnp.inf), axis=0)
+
+
+def fusion_fence(x: jax.Array) -> jax.Array:
+    """``x`` unchanged (``x + 0``), through a reduction XLA will not fuse into its consumers.
+
+    Why: XLA:CPU fuses producers into consumers and evaluates them per consumer element. The
+    ray-cast kernel fused into the 24-wide concatenated observation ran about 10x slower, and
+    the step's 24 noise numbers (one threefry draw shared by the batch) fused into the
+    (B, 24) observation were recomputed for every robot (measured, JAX 0.10). A reduction is a
+    fusion root, so this sum over ``[x, 0]`` keeps them computed once, vectorised. If XLA ever
+    folds it away, only speed is lost.
+    """
+    return jnp.sum(jnp.stack([x, jnp.zeros_like(x)]), axis=0)
 
 
 def distance_readings(
@@ -87,7 +120,7 @@ def distance_readings(
     """The 8 distance readings ``clip(1 − d/range, 0, 1)`` (no noise)."""
     frames = sensor_frames(pos, heading, radius) if frames is None else frames
     d = ray_distances(frames, walls)
-    return jnp.clip(1.0 - d / sensing_range, 0.0, 1.0)
+    return fusion_fence(jnp.clip(1.0 - d / sensing_range, 0.0, 1.0))
 
 
 def light_law(frames: Frames, source: jax.Array, d0: float) -> jax.Array:
@@ -109,4 +142,4 @@ def source_readings(
 ) -> jax.Array:
     """Light (or reward) readings from ``source`` (2,); all 0 unless ``active`` (no noise)."""
     frames = sensor_frames(pos, heading, radius) if frames is None else frames
-    return jnp.where(active, light_law(frames, source, d0), 0.0)
+    return fusion_fence(jnp.where(active, light_law(frames, source, d0), 0.0))
