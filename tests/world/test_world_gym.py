@@ -29,6 +29,12 @@ def test_the_env_passes_the_gymnasium_checker() -> None:
     env.close()
 
 
+def test_make_with_the_module_prefix_registers_on_import() -> None:
+    env = gym.make("hcce.world.gym_env:hcce/TMaze-v0")
+    assert env.unwrapped.spec.id == ENV_ID
+    env.close()
+
+
 def test_render_returns_a_non_blank_rgb_array() -> None:
     env = gym.make(ENV_ID, render_mode="rgb_array")
     env.reset(seed=1)

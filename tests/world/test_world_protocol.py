@@ -113,8 +113,12 @@ def test_done_only_after_the_last_step_and_nothing_moves_after() -> None:
     for t in range(2 * 30 + 3):
         obs, state, _, done, _ = one_step(step_key(KEY, t), state)
         dones.append(bool(done))
+        if t == 2 * 30 - 1:
+            final = state
     assert dones.index(True) == 2 * 30 - 1 and all(dones[2 * 30 - 1 :])
     assert int(state.t) == 60 and (np.asarray(obs) == 0).all()
+    for after, at_end in zip(jax.tree.leaves(state), jax.tree.leaves(final), strict=True):
+        np.testing.assert_array_equal(np.asarray(after), np.asarray(at_end))  # frozen
 
 
 def test_the_cue_is_on_exactly_during_the_sample_steps() -> None:

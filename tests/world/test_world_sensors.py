@@ -113,3 +113,28 @@ def test_reward_readings_in_the_two_end_zones_are_mirror_images_and_differ() -> 
 def test_sensor_order_and_mirror_map() -> None:
     np.testing.assert_allclose(np.rad2deg(SENSOR_ANGLES), [0, 45, 90, 135, 180, 225, 270, 315])
     assert MIRROR.tolist() == [0, 7, 6, 5, 4, 3, 2, 1]
+
+
+def test_the_unrolled_kernels_match_their_broadcast_references() -> None:
+    from hcce.world.robot import min_wall_distance_sq, wall_distances_sq
+    from hcce.world.sensors import ray_distances, ray_distances_reference, sensor_frames
+
+    rng = np.random.default_rng(0)
+    pos = np.column_stack([rng.uniform(-0.35, 0.35, 256), rng.uniform(0.0, 0.75, 256)])
+    heading = rng.uniform(-np.pi, np.pi, 256)
+
+    @jax.jit
+    def both(p, h):
+        frames = sensor_frames(p, h, R)
+        return (
+            ray_distances(frames, GEO.walls),
+            ray_distances_reference(frames, GEO.walls),
+            min_wall_distance_sq(p, GEO.walls),
+            jnp.min(wall_distances_sq(p, GEO.walls)),
+        )
+
+    fast, ref, dmin, dref = (np.asarray(a) for a in jax.vmap(both)(pos, heading))
+    finite = np.isfinite(ref)
+    np.testing.assert_array_equal(np.isfinite(fast), finite)
+    np.testing.assert_allclose(fast[finite], ref[finite], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(dmin, dref, rtol=1e-6, atol=1e-9)

@@ -206,6 +206,8 @@ def step(
         geo.cross_y,
     )
     new = dataclasses.replace(new, phase=jnp.where(done, P.PARKED, new_phase).astype(jnp.int32))
+    # Once the lifetime is over the state is frozen (stepping on is harmless).
+    new = jax.tree.map(lambda old, fresh: jnp.where(state.done, old, fresh), state, new)
     obs = observe(key, new, config)
     info = {
         "t": state.t,

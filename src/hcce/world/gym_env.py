@@ -129,3 +129,16 @@ def __getattr__(name: str) -> Any:
     if name == "TMazeEnv":
         return make_tmaze_env_class()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _register_if_available() -> None:
+    """Importing this module registers the env, so ``gymnasium.make(
+    "hcce.world.gym_env:hcce/TMaze-v0")`` works with no other set-up."""
+    try:
+        import gymnasium  # noqa: F401
+    except ImportError:  # the `gym` extra is not installed: nothing to register with
+        return
+    register()
+
+
+_register_if_available()
