@@ -63,6 +63,32 @@ inline vf tanh_pade(vf z) {
          (135135.0f + z2 * (62370.0f + z2 * (3150.0f + 28.0f * z2)));
 }
 
+// exp for the sigmoid, vectorised: 2^n * p(r) with n = round(z / ln 2), r = z - n ln 2 (ln 2
+// split in two for exactness) and p a degree-6 Taylor polynomial; relative error ~2e-7 over
+// the clamped range, where a call to expf per lane would not vectorise.
+typedef int32_t vi __attribute__((vector_size(4 * L)));
+inline vf vfloor(vf x) {
+  const vf t = __builtin_convertvector(__builtin_convertvector(x, vi), vf);  // trunc
+  return t > x ? t - 1.0f : t;
+}
+
+inline vf vexp(vf z) {
+  z = vmin(vmax(z, splat(-87.0f)), splat(88.0f));
+  const vf n = vfloor(z * 1.44269504f + 0.5f);
+  const vf r = (z - n * 0.693145752f) - n * 1.42860677e-6f;
+  vf p = splat(1.0f / 720.0f);
+  p = p * r + 1.0f / 120.0f;
+  p = p * r + 1.0f / 24.0f;
+  p = p * r + 1.0f / 6.0f;
+  p = p * r + 0.5f;
+  p = p * r + 1.0f;
+  p = p * r + 1.0f;
+  const vi bits = (__builtin_convertvector(n, vi) + 127) << 23;
+  vf scale;
+  std::memcpy(&scale, &bits, sizeof(vf));
+  return p * scale;
+}
+
 struct Agent {
   int64_t n_e, n_i, n_a, c_off, w_off, act_off, link_start, n_links;
 };
@@ -141,8 +167,7 @@ void step_group(const Group& g, const std::vector<Agent>& agents,
       const vf alpha = load(pop_par + tgt * 3 * L), beta = load(pop_par + (tgt * 3 + 1) * L);
       const vf theta = load(pop_par + (tgt * 3 + 2) * L);
       const vf z = beta * (h - theta);
-      vf target;
-      for (int l = 0; l < L; ++l) target[l] = 1.0f / (1.0f + std::exp(-z[l]));
+      const vf target = 1.0f / (1.0f + vexp(-z));
       float* act = g.acts + (ag.act_off + n) * L;
       const vf y = load(act) + alpha * (target - load(act));
       store(act, y);
