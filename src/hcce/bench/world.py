@@ -6,9 +6,10 @@ Measures, in one run and side by side:
   and B = 1024 robots, driven by a Braitenberg wall-avoider so the robots move and bump, with
   one key shared by the batch (common random numbers, as the closed loop runs it) and, at the
   largest B, with one key per robot;
-- a per-robot Python loop: one robot stepped at a time through the jitted single-robot step.
+- a per-robot Python loop: one robot stepped at a time through the jitted single-robot step;
+- the plain NumPy float64 reference (:mod:`hcce.world.reference`), one robot at a time.
 
-It prints robot-steps/s and the ratio of the batched rate to the loop's. ``quick=True`` uses
+It prints robot-steps/s and each rate's ratio to the jitted per-robot loop. ``quick=True`` uses
 tiny sizes (a smoke test). Compile time is excluded (each function is run once first).
 """
 
@@ -19,12 +20,14 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.env import reset, reset_batch, step, step_batch
+from hcce.world.reference import ReferenceEnv
 from hcce.world.scripted import braitenberg_policy
 
 
@@ -67,7 +70,7 @@ def _time(fn, repeats: int) -> float:
 def measure(
     batch_sizes: tuple[int, ...], steps: int, loop_steps: int, repeats: int = 3
 ) -> dict[str, float]:
-    """Robot-steps/s per configuration; keys ``B=<n>``, ``B=<n> own keys``, ``loop``."""
+    """Robot-steps/s; keys ``B=<n>``, ``B=<n> own keys``, ``loop``, ``numpy reference``."""
     config = WorldConfig()
     key = jax.random.key(0)
     rates: dict[str, float] = {}
@@ -90,6 +93,19 @@ def measure(
         return obs
 
     rates["loop"] = loop_steps / _time(loop, 1)
+
+    ref = ReferenceEnv(
+        config,
+        np.asarray(state0.cue_sides),
+        np.asarray(state0.start_poses, np.float64),
+        np.asarray(one.schedule),
+    )
+    noise, action = np.zeros(24), np.array([0.1, 0.12])
+    start = time.perf_counter()
+    for _ in range(loop_steps):
+        ref.observe(noise)
+        ref.step(action)
+    rates["numpy reference"] = loop_steps / (time.perf_counter() - start)
     return rates
 
 
@@ -109,6 +125,7 @@ def run(quick: bool = False, console: Console | None = None) -> dict[str, float]
     console.print(table)
     console.print(
         "batched: step_batch in lax.scan, one key shared by the batch unless 'own keys'; "
-        "loop: one robot at a time through the jitted single-robot step"
+        "loop: one robot at a time through the jitted single-robot step; numpy reference: "
+        "hcce.world.reference, one robot at a time"
     )
     return rates
