@@ -96,15 +96,12 @@ def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
     reward = source_readings(
         state.pos, state.heading, take(sources, side), in_reward, r, s.light_d0, frames
     )
+    # The readings and the noise pass fusion fences (sensors.fusion_fence): without them
+    # XLA:CPU fused the ray cast into the concatenate and the noise draw into every robot.
     noise = fusion_fence(s.noise_sigma * jax.random.normal(key, (N_OBS,)))
+    noisy = jnp.clip(jnp.concatenate([dist, light, reward]) + noise, 0.0, 1.0)
     parked = (state.phase == P.PARKED) | state.done
-    # Noise, clip and parking per block, then one concatenate as the last op: a concatenate
-    # inside the fused kernel made XLA:CPU evaluate it element by element (measured ~2x).
-    blocks = [
-        jnp.where(parked, 0.0, jnp.clip(block + noise[8 * i : 8 * i + 8], 0.0, 1.0))
-        for i, block in enumerate((dist, light, reward))
-    ]
-    return jnp.concatenate(blocks).astype(jnp.float32)
+    return jnp.where(parked, 0.0, noisy).astype(jnp.float32)
 
 
 def reset(
@@ -183,9 +180,9 @@ def step(
     new = EnvState(
         pos=jnp.where(pair_end & ~done, start[:2], pos),
         heading=jnp.where(pair_end & ~done, start[2], heading),
-        t=jnp.where(state.done, state.t, t),
+        t=t,
         pair=pair,
-        k=jnp.where(pair_end, 0, jnp.where(state.done, state.k, k)),
+        k=jnp.where(pair_end, 0, k),
         phase=phase,
         choice=jnp.where(pair_end, P.NO_CHOICE, choice),
         reward_count=jnp.where(pair_end, 0, reward_count),
