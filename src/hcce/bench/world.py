@@ -7,7 +7,11 @@ Measures, in one run and side by side:
   one key shared by the batch (common random numbers, as the closed loop runs it) and, at the
   largest B, with one key per robot;
 - a per-robot Python loop: one robot stepped at a time through the jitted single-robot step;
-- the plain NumPy float64 reference (:mod:`hcce.world.reference`), one robot at a time.
+- the plain NumPy float64 reference (:mod:`hcce.world.reference`), one robot at a time;
+- side by side, the closed loop (``hcce.brain.rollout``, the fastest brain path available:
+  native on CPU where it loads, else JAX; random stage-2 genomes) against the world alone at
+  the same B, steps and keys (one per robot, as the closed loop passes them): the world's share
+  of a closed-loop step (target: at most 10 %).
 
 It prints robot-steps/s and each rate's ratio to the jitted per-robot loop. ``quick=True`` uses
 tiny sizes (a smoke test). Compile time is excluded (each function is run once first).
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import time
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -109,6 +114,40 @@ def measure(
     return rates
 
 
+def closed_loop_share(batch: int, config: WorldConfig, repeats: int = 3) -> dict[str, Any]:
+    """Closed-loop assembly-steps/s vs. world-alone robot-steps/s, same B, steps and keys."""
+    from hcce.bench.models import stage2_spec
+    from hcce.bench.network import random_genomes
+    from hcce.brain.backend import resolve_backend
+    from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+    from hcce.neural.params import build_params
+
+    spec = stage2_spec()
+    backend = resolve_backend("auto")
+    net = build_params(spec, random_genomes(spec, batch))
+    keys = jax.random.split(jax.random.key(0), batch)
+    schedule = P.make_params(config, "ss", batch=batch).schedule
+    lesion = jnp.zeros((batch, len(spec.agents)))
+    # A reducer that reads the world's output, so nothing is dead code.
+    reducer = Reducer(
+        init=lambda: jnp.float32(0.0),
+        update=lambda acc, info, acts: acc + info["reward"] + info["progress"],
+        finalize=lambda acc: {"sum": acc},
+    )
+    rollout = RolloutConfig(world=config, backend=backend)
+    loop_s = _time(lambda: lifetimes_jit(net, keys, schedule, lesion, rollout, reducer), repeats)
+    params = P.make_params(config, "ss", batch=batch)
+    steps = config.lifetime_steps
+    world_s = _time(lambda: _batched_chunk(jax.random.key(0), params, config, steps, True), repeats)
+    n = batch * steps
+    return {
+        "backend": backend,
+        "closed": n / loop_s,
+        "world": n / world_s,
+        "share": world_s / loop_s,
+    }
+
+
 def run(quick: bool = False, console: Console | None = None) -> dict[str, float]:
     """Print world robot-steps/s for B = 1 and B = 1024 and the ratio to a per-robot loop."""
     console = console or Console()
@@ -128,4 +167,15 @@ def run(quick: bool = False, console: Console | None = None) -> dict[str, float]
         "loop: one robot at a time through the jitted single-robot step; numpy reference: "
         "hcce.world.reference, one robot at a time"
     )
+    batch = 8 if quick else 1024
+    world = WorldConfig(trials=1, pair_steps=20) if quick else WorldConfig(trials=1)
+    side = closed_loop_share(batch, world, repeats=1 if quick else 3)
+    console.print(
+        f"side by side, B={batch}, {world.lifetime_steps} steps, a key per robot: closed loop "
+        f"({side['backend']} brain) {side['closed']:,.0f} assembly-steps/s, world alone "
+        f"{side['world']:,.0f} robot-steps/s: the world is {side['share']:.1%} of a "
+        "closed-loop step (target <= 10%)"
+    )
+    rates["closed loop"] = side["closed"]
+    rates["world share"] = side["share"]
     return rates
