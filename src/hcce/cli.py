@@ -121,7 +121,7 @@ def run(
     out: Path = typer.Option(None, help="run directory (default runs/NAME)"),
     seed: int = typer.Option(None, help="override the experiment's seed"),
     epochs: int = typer.Option(None, min=0, help="override the number of epochs"),
-    backend: str = typer.Option(None, help="brain backend: auto, jax or native"),
+    brain: str = typer.Option(None, help="brain step: auto, jax or native (C++ kernel)"),
     source: list[str] = typer.Option([], help="NAME=RUN_DIR for a source run (repeatable)"),
     resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
 ) -> None:
@@ -138,7 +138,7 @@ def run(
             out,
             seed=seed,
             epochs=epochs,
-            backend=backend,
+            backend=brain,
             sources=_sources(source),
             resume=resume,
             on_epoch=progress.callback(),
@@ -176,7 +176,7 @@ def replay(
     lifetimes: int = typer.Option(10, min=1, help="fresh lifetimes to run"),
     seed: int = typer.Option(0, help="seed of the replay lifetimes"),
     lesion: list[str] = typer.Option([], help="silence this agent (repeatable)"),
-    backend: str = typer.Option("auto", help="brain backend: auto, jax or native"),
+    brain: str = typer.Option("auto", help="brain step: auto, jax or native (C++ kernel)"),
     trace: Path = typer.Option(None, help="write the per-step record to this .npz"),
     figure: Path = typer.Option(None, help="draw the paper's Fig. 5/6 layout to this file"),
     as_json: bool = typer.Option(False, "--json", help="print the numbers as JSON"),
@@ -187,7 +187,7 @@ def replay(
     from hcce.experiments import replay as rp
 
     champ = rp.load(champion)
-    result = rp.replay(champ, task, lifetimes, seed, tuple(lesion), backend, trace=True)
+    result = rp.replay(champ, task, lifetimes, seed, tuple(lesion), brain, trace=True)
     success = result.trial_correct.mean(0)
     later = result.trial_correct[:, 2:].all(1).mean() if result.trial_correct.shape[1] > 2 else None
     numbers = {

@@ -63,7 +63,7 @@ def test_champion_replays_with_and_without_lesion(stages: Path) -> None:
 def test_cli_replay_json_and_refusals(stages: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     result = runner.invoke(app, ["replay", str(stages / "s2"), "--task", "ss", "--lifetimes",
-                                 "2", "--backend", "jax", "--json"])  # fmt: skip
+                                 "2", "--brain", "jax", "--json"])  # fmt: skip
     assert result.exit_code == 0, result.output
     numbers = json.loads(result.output.strip().splitlines()[-1])
     assert numbers["task"] == "ss" and len(numbers["trial_success"]) == 1
