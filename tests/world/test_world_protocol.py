@@ -246,3 +246,30 @@ def test_a_longer_stem_and_wider_corridors_are_a_config_change_only() -> None:
     _, trace = run_oracle(KEY, make_params(big, "os"), True, big)
     np.testing.assert_array_equal(per_pair(trace, "reward", big).sum(1), [10, 10])
     assert (np.asarray(trace["pos"])[:, 1].max()) > 0.9
+
+
+def test_the_state_carries_what_each_steps_info_reports() -> None:
+    from hcce.world import drive_to_arm
+    from hcce.world.scripted import oracle_side
+
+    small = WorldConfig(trials=1, pair_steps=100)
+    params = make_params(small, ["os", "any"])
+
+    @jax.jit
+    def run(key):
+        _, s0 = reset(key, params, small)
+
+        def body(s, t):
+            action = drive_to_arm(s, oracle_side(s, params), small)
+            _, s_next, _, _, info = step(step_key(key, t), s, action, params, small)
+            return s_next, (s, info)
+
+        return jax.lax.scan(body, s0, jnp.arange(small.lifetime_steps))[1]
+
+    states, infos = jax.tree.map(np.asarray, run(KEY))
+    for name in ("phase", "cue_side", "correct_side", "reward", "k", "pair", "t"):
+        np.testing.assert_array_equal(getattr(states, name), infos[name], err_msg=name)
+    np.testing.assert_array_equal(states.bump[1:], infos["bump"][:-1])
+    assert (states.correct_side[:100] == 1 - states.cue_side[:100]).all()  # os
+    assert (states.correct_side[100:] == BOTH).all()  # any
+    assert states.reward.sum() == 20

@@ -52,6 +52,10 @@ class EnvState:
     reward_count: jax.Array  # () reward steps received in this pair
     progress: jax.Array  # () running max of path progress in this pair, [0, 1]
     bumps: jax.Array  # () bumps so far in the lifetime (B of eq. 3)
+    bump: jax.Array  # () the move that led to this state was reverted
+    cue_side: jax.Array  # () LEFT/RIGHT: this pair's cue
+    correct_side: jax.Array  # () LEFT/RIGHT/BOTH: this pair's rewarded arm(s)
+    reward: jax.Array  # () reward signal of this state: 1.0 in the reward phase, else 0.0
     cue_sides: jax.Array  # (2T,) cue side of each pair
     start_poses: jax.Array  # (2T, 3) jittered start pose of each pair
     done: jax.Array  # () the lifetime is over
@@ -108,9 +112,9 @@ def reset(
     key: jax.Array, params: P.EnvParams, config: WorldConfig = DEFAULT_CONFIG
 ) -> tuple[jax.Array, EnvState]:
     """Start a lifetime from its lifetime key: (first observation, state)."""
-    del params  # the schedule is read per step; kept for the gymnax signature
     geo = _geometry(config)
     poses = P.start_poses(key, config)
+    cues = P.cue_sides(key, config)
     i32 = jnp.int32
     state = EnvState(
         pos=poses[0, :2],
@@ -123,7 +127,11 @@ def reset(
         reward_count=jnp.zeros((), i32),
         progress=jnp.zeros((), jnp.float32),
         bumps=jnp.zeros((), i32),
-        cue_sides=P.cue_sides(key, config),
+        bump=jnp.zeros((), bool),
+        cue_side=cues[0],
+        correct_side=P.correct_side(cues[0], params.schedule[0]).astype(i32),
+        reward=jnp.zeros((), jnp.float32),
+        cue_sides=cues,
         start_poses=poses,
         done=jnp.zeros((), bool),
     )
@@ -188,11 +196,15 @@ def step(
         reward_count=jnp.where(pair_end, 0, reward_count),
         progress=jnp.where(pair_end, 0.0, progress),
         bumps=state.bumps + bump,
+        bump=bump,
+        cue_side=state.cue_side,  # set below, once the new pair is known
+        correct_side=state.correct_side,
+        reward=state.reward,
         cue_sides=state.cue_sides,
         start_poses=state.start_poses,
         done=done,
     )
-    _, _, new_correct = _pair_values(new, params)
+    new_cue, _, new_correct = _pair_values(new, params)
     new_phase = P.phase_of(
         new.k,
         new.pos[1],
@@ -202,7 +214,14 @@ def step(
         config,
         geo.cross_y,
     )
-    new = dataclasses.replace(new, phase=jnp.where(done, P.PARKED, new_phase).astype(jnp.int32))
+    new_phase = jnp.where(done, P.PARKED, new_phase).astype(jnp.int32)
+    new = dataclasses.replace(
+        new,
+        phase=new_phase,
+        cue_side=new_cue,
+        correct_side=new_correct.astype(jnp.int32),
+        reward=(new_phase == P.REWARD).astype(jnp.float32),
+    )
     # Once the lifetime is over the state is frozen (stepping on is harmless).
     new = jax.tree.map(lambda old, fresh: jnp.where(state.done, old, fresh), state, new)
     obs = observe(key, new, config)
