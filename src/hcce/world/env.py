@@ -4,7 +4,8 @@
 ``step(key, state, action, params, config) -> (obs, state, reward, done, info)`` are pure
 functions of one robot; ``config`` is a static, hashable :class:`WorldConfig` (jit with
 ``static_argnames="config"``), ``params`` and ``state`` are pytrees. :func:`reset_batch` and
-:func:`step_batch` ``vmap`` them over B robots sharing one key (common random numbers, §2).
+:func:`step_batch` ``vmap`` them over B robots, with one key shared by the batch (common
+random numbers, §2; the noise is then drawn once per step) or one key per robot.
 
 Timing. State ``t`` is what the robot is at global step ``t``; the observation returned with it
 is what the brain reads at step ``t``; ``step`` applies that step's action and returns state
