@@ -74,7 +74,9 @@ def lifetimes(
 ):
     """Run one lifetime for each of B assemblies.
 
-    ``keys [B]`` lifetime keys (the same key for all gives common random numbers);
+    ``keys [G]`` lifetime keys, one per group of ``B / G`` consecutive assemblies (``G = B``:
+    one key each; ``G = 1``: common random numbers for all). Robots sharing a key share their
+    noise, which the world then draws once per group instead of once per robot.
     ``schedule [B, 2T]`` strategy per pair; ``lesion [B, n_agents]`` (1 = silenced).
     Returns ``(reduced, record)``: the reducer's output per assembly (or None) and, with
     ``trace``, the per-step fields ``[steps, B, ...]`` and activations (else None).
@@ -83,16 +85,28 @@ def lifetimes(
     world = config.world
     env_params = EnvParams(schedule=schedule)
     prepared = ops.prepare(params)
-    obs, env = reset_batch(keys, env_params, world)
+    batch, groups = schedule.shape[0], keys.shape[0]
+    if batch % groups:
+        raise ValueError(f"{groups} lifetime keys cannot split a batch of {batch} assemblies")
+    split = lambda tree: jax.tree.map(lambda x: x.reshape(groups, -1, *x.shape[1:]), tree)  # noqa: E731
+    merge = lambda tree: jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), tree)  # noqa: E731
+    grouped = split(env_params)
+    obs, env = merge(jax.vmap(lambda k, p: reset_batch(k, p, world))(keys, grouped))
     brain = ops.init(prepared, params)
-    acc = jax.vmap(lambda _: reducer.init())(keys) if reducer else None
-    step_keys = jax.vmap(step_key, in_axes=(0, None))
+    acc = jax.vmap(lambda _: reducer.init())(schedule) if reducer else None
+
+    def world_step(env, action, t):
+        def one_group(key, env, action, p):
+            return step_batch(step_key(key, t), env, action, p, world)
+
+        out = jax.vmap(one_group)(keys, split(env), split(action), grouped)
+        return merge(out)
 
     def body(carry, t):
         env, brain, acc, obs = carry
         brain = ops.step(prepared, brain, obs, lesion)
         action = ops.motor(prepared, brain, lesion)
-        obs, env, _, _, info = step_batch(step_keys(keys, t), env, action, env_params, world)
+        obs, env, _, _, info = world_step(env, action, t)
         acts = {name: ops.excitatory(prepared, brain, name) for name in config.record}
         if reducer:
             acc = jax.vmap(reducer.update)(acc, info, acts)

@@ -93,7 +93,7 @@ class Evaluator:
         reps = len(tasks) * self.lifetimes
         genomes = {name: np.tile(np.asarray(g), (reps, 1)) for name, g in batch.items()}
         params = build_params(exp.model, genomes)
-        keys = jnp.repeat(lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1), k)
+        keys = lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1)  # one per group of k
         schedule = np.repeat(
             np.array([exp.tasks[t] for t in tasks], np.int32), self.lifetimes * k, 0
         )
