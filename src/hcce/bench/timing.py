@@ -8,8 +8,11 @@ from collections.abc import Callable
 import jax
 
 
-def best_time(fn: Callable[[], object], repeats: int = 3) -> float:
-    """Seconds of the fastest of ``repeats`` calls of ``fn`` (results blocked on)."""
+def best_time(fn: Callable[[], object], repeats: int = 3, warmup: bool = False) -> float:
+    """Seconds of the fastest of ``repeats`` calls of ``fn`` (results blocked on); with
+    ``warmup`` one untimed call first (compilation)."""
+    if warmup:
+        jax.block_until_ready(fn())
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()

@@ -29,6 +29,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from hcce.bench.timing import best_time
 from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.env import reset, reset_batch, step, step_batch
@@ -62,16 +63,6 @@ def _single_step(key, t, obs, state, params, config: WorldConfig):
     return step(P.step_key(key, t), state, action, params, config)[:2]
 
 
-def _time(fn, repeats: int) -> float:
-    jax.block_until_ready(fn())  # compile + warm up
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - start)
-    return best
-
-
 def measure(
     batch_sizes: tuple[int, ...], steps: int, loop_steps: int, repeats: int = 3
 ) -> dict[str, float]:
@@ -81,11 +72,15 @@ def measure(
     rates: dict[str, float] = {}
     for b in batch_sizes:
         params = P.make_params(config, "ss", batch=b)
-        seconds = _time(lambda p=params: _batched_chunk(key, p, config, steps, False), repeats)
+        seconds = best_time(
+            lambda p=params: _batched_chunk(key, p, config, steps, False), repeats, warmup=True
+        )
         rates[f"B={b}"] = b * steps / seconds
     b = max(batch_sizes)
     params = P.make_params(config, "ss", batch=b)
-    seconds = _time(lambda: _batched_chunk(key, params, config, steps, True), repeats)
+    seconds = best_time(
+        lambda: _batched_chunk(key, params, config, steps, True), repeats, warmup=True
+    )
     rates[f"B={b} own keys"] = b * steps / seconds
 
     one = P.make_params(config, "ss")
@@ -97,7 +92,7 @@ def measure(
             obs, state = _single_step(key, t, obs, state, one, config)
         return obs
 
-    rates["loop"] = loop_steps / _time(loop, 1)
+    rates["loop"] = loop_steps / best_time(loop, 1, warmup=True)
 
     ref = ReferenceEnv(
         config,
@@ -135,10 +130,14 @@ def closed_loop_share(batch: int, config: WorldConfig, repeats: int = 3) -> dict
         finalize=lambda acc: {"sum": acc},
     )
     rollout = RolloutConfig(world=config, backend=backend)
-    loop_s = _time(lambda: lifetimes_jit(net, keys, schedule, lesion, rollout, reducer), repeats)
+    loop_s = best_time(
+        lambda: lifetimes_jit(net, keys, schedule, lesion, rollout, reducer), repeats, warmup=True
+    )
     params = P.make_params(config, "ss", batch=batch)
     steps = config.lifetime_steps
-    world_s = _time(lambda: _batched_chunk(jax.random.key(0), params, config, steps, True), repeats)
+    world_s = best_time(
+        lambda: _batched_chunk(jax.random.key(0), params, config, steps, True), repeats, warmup=True
+    )
     n = batch * steps
     return {
         "backend": backend,
