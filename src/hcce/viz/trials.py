@@ -48,12 +48,14 @@ def trial_figure(replay: Any, world: WorldConfig, lifetime: int = 0, title: str 
         for trial in range(trials):
             pair = next(p for p in (2 * trial, 2 * trial + 1) if cue[p] == side)
             ax = fig.add_subplot(grid[row, trial + 1])
-            sides = [LEFT, RIGHT] if correct[pair] == BOTH else [int(correct[pair])]
+            path = pos[pair * m : (pair + 1) * m]
+            # Under `any` both arms are rewarded: an empty second path shades the other arm.
+            both = correct[pair] == BOTH
             plot_paths(
                 world.maze,
-                [pos[pair * m : (pair + 1) * m]],
-                cue_sides=[side],
-                reward_sides=[sides[0]],
+                [path, np.zeros((0, 2))] if both else [path],
+                cue_sides=[side, None] if both else [side],
+                reward_sides=[LEFT, RIGHT] if both else [int(correct[pair])],
                 ax=ax,
             )
             _bare(ax)
