@@ -252,6 +252,42 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
         console.print(f"{task.upper()} rewards: {rate:.0%} of trials correct over 10 lifetimes")
     console.print(f"runs in {out}: {', '.join(champions)}")
     console.print(f"figures: {', '.join(map(str, figures))}")
+    from hcce.viz.report import write_report
+
+    report_path = write_report(champions["demo-redesign"].parent)
+    console.print(f"report: {report_path}")
+
+
+@app.command()
+@friendly
+def report(
+    run_dir: Path = typer.Argument(..., help="a run directory"),
+    out: Path = typer.Option(None, help="the HTML file to write (default RUN/report.html)"),
+    lifetimes: int = typer.Option(10, min=1, help="fresh lifetimes per task for the replays"),
+    seed: int = typer.Option(0, help="seed of the replay lifetimes"),
+    brain: str = typer.Option("auto", help="brain step: auto, jax or native (C++ kernel)"),
+) -> None:
+    """Write one self-contained HTML report of a run: species, fitness, champion, trials."""
+    from hcce.viz.report import write_report
+
+    def warn(text: str) -> None:
+        errors.print(f"[yellow]note:[/] {text}", highlight=False, soft_wrap=True)
+
+    path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=warn)
+    console.print(f"report: {path}")
+
+
+@app.command()
+@friendly
+def inspect(
+    champion: str = typer.Argument(..., help="run directory, champion file or shipped name"),
+) -> None:
+    """Print the decoded champion: per agent its synapse sets and neurons, links, species."""
+    from hcce.experiments import replay as rp
+    from hcce.viz.inspect import inspect_tables
+
+    for table in inspect_tables(rp.load(champion)):
+        console.print(table)
 
 
 def main() -> None:

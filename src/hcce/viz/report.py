@@ -1,0 +1,352 @@
+"""``hcce report``: one self-contained HTML page about a run (DESIGN §1, §5–§7; docs/report.md).
+
+Sections: the run's facts; the species tree (Fig. 4 of the paper) with sizes, frozen / seeded /
+new and the IDs each level uses of the one below; fitness per species per epoch; the measures
+of each epoch's best assembly; the champion's structure per agent (Fig. 1); its activation
+patterns for the states of eq. (4)–(6); the paper's Figs. 5–6 under OS and SS rewards with the
+per-trial correctness over fresh lifetimes (:mod:`hcce.experiments.replay`).
+
+A section that cannot be drawn (no epoch finished yet, no champion, a file of another format)
+becomes a note saying what is missing; the rest is still shown. matplotlib is imported lazily.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hcce import store
+from hcce.viz import html as h
+
+TASKS = ("os", "ss")  # the paper's Figs. 5-6
+_RECOVERABLE = (ValueError, OSError, KeyError)
+
+
+class _Run:
+    """What could be read of a run directory; every failure becomes a note."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.notes: list[str] = []
+        self.info: dict = {}
+        self.summary: dict | None = None
+        self.exp: Any = None
+        self.metrics: Any = None
+        self.champion: Any = None
+        if not path.is_dir():
+            raise store.StoreError(f"{path}: no such run directory")
+        if not (path / "run.json").is_file():
+            raise store.StoreError(f"{path}: not an hcce run directory (no run.json)")
+        try:
+            run = store.RunDir.open(path)
+            self.info = run.info
+            self.summary = run.summary()
+        except _RECOVERABLE as exc:
+            self.notes.append(f"run record: {exc}; showing what can still be read")
+            self.info = _raw_json(path / "run.json")
+            self.summary = _raw_json(path / "summary.json") or None
+        self._experiment()
+        try:
+            if not (path / "metrics.sqlite").is_file():
+                raise store.StoreError("no epoch has finished yet (no metrics.sqlite)")
+            self.metrics = store.Metrics(path / "metrics.sqlite", readonly=True)
+            if len(self.metrics.epochs()["epoch"]) == 0:
+                self.notes.append("no epoch has finished yet: fitness and measures come later")
+        except _RECOVERABLE as exc:
+            self.notes.append(f"metrics: {exc}")
+        self._champion()
+
+    def _experiment(self) -> None:
+        from hcce.experiments.spec import experiment_from_text
+
+        config = self.path / "config.toml"
+        try:
+            self.exp = experiment_from_text(config.read_text(encoding="utf-8"), str(config))
+        except _RECOVERABLE as exc:
+            self.notes.append(f"experiment: {exc} (no species tree, structure or replay)")
+
+    def _champion(self) -> None:
+        from hcce.experiments import replay as rp
+
+        try:
+            self.champion = rp.load(str(self.path))
+        except _RECOVERABLE as exc:
+            status = self.info.get("status", "unknown")
+            self.notes.append(
+                f"champion: {exc} (run status {status}); the structure, activation and trial "
+                "sections need one"
+            )
+
+
+def _raw_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+# ---- sections ---------------------------------------------------------------------------
+def _facts(r: _Run) -> str:
+    info, summary = r.info, r.summary or {}
+    meta = info.get("meta") or {}
+    machine = info.get("machine") or {}
+    command = meta.get("command") or " ".join(info.get("command") or [])
+    host = f"{machine.get('hostname')} ({machine.get('platform')})"
+    rows: list[tuple[str, object]] = [
+        ("run", str(r.path)),
+        ("experiment", info.get("name")),
+        ("description", getattr(r.exp, "description", None)),
+        ("command", command),
+        ("seed", info.get("seed")),
+        ("commit", f"{info.get('commit')}{' (dirty)' if info.get('dirty') else ''}"),
+        ("hcce", info.get("hcce_version")),
+        ("machine", f"{machine.get('processor')}, {machine.get('cpu_count')} CPUs, {host}"),
+        ("brain", (info.get("backend") or {}).get("brain")),
+        ("status", info.get("status")),
+        ("started / finished", f"{info.get('started')} / {info.get('finished')}"),
+        ("resumes", len(info.get("resumes") or [])),
+        ("epochs", f"{summary.get('epochs', '—')} of {meta.get('epochs', '—')} planned"),
+    ]
+    if r.metrics is not None:
+        ep = r.metrics.epochs()
+        rows += [
+            ("epochs logged", len(ep["epoch"])),
+            ("evaluations", int(np.nansum(ep["evaluations"]))),
+            ("wall time (epochs)", f"{np.nansum(ep['wall_time']):.1f} s"),
+        ]
+    rows += [("wall time (run)", summary.get("wall_seconds")),
+             ("best score (epochs)", summary.get("best_score"))]  # fmt: skip
+    out = h.facts(rows)
+    record = getattr(r.champion, "record", None)
+    if record:
+        re = record.get("reevaluation") or {}
+        lifetimes = re.get("lifetime_scores") or []
+        candidates = re.get("candidate_scores") or []
+        out += "<h3>Champion re-evaluation</h3>" + h.facts(
+            [
+                ("score (mean over fresh lifetimes)", re.get("score")),
+                ("lifetimes", len(lifetimes)),
+                ("lifetime scores", ", ".join(h.fmt(float(x), 3) for x in lifetimes)),
+                ("candidate scores", ", ".join(h.fmt(float(x), 3) for x in candidates)),
+                ("IDs", ", ".join(f"{k}={v}" for k, v in (record.get("ids") or {}).items())),
+            ]
+        )
+    return out
+
+
+def _origin_class(origin: str) -> str:
+    if origin.startswith("frozen"):
+        return "frozen"
+    return "seeded" if origin.startswith("seed") else "new"
+
+
+def _tree(r: _Run, stats: dict) -> str:
+    from hcce.experiments.summary import species_tree
+
+    if r.exp is None:
+        return h.note("the experiment could not be read, so there is no species tree")
+
+    def used(name: str) -> float | None:
+        s = stats.get(name, {}).get("")
+        v = s["distinct_ids_used"] if s is not None and len(s["epoch"]) else None
+        return None if v is None or np.isnan(v[-1]) else int(v[-1])
+
+    def node(n: Any, parent: str | None) -> str:
+        kind = "CG" if n.kind == "cg" else "PS"
+        ids = used(n.name)
+        ids_text = ""
+        if parent is not None and ids is not None:
+            ids_text = f" — {parent} uses {ids} of its {n.size} IDs"
+        kids = "".join(node(c, n.name) for c in n.children)
+        return (
+            f'<li data-species="{h.esc(n.name)}"><b>{h.esc(n.name)}</b> '
+            f'<span class="kind">{kind}, {n.size} individuals</span> '
+            f'<span class="badge {_origin_class(n.origin)}">{h.esc(n.origin)}</span>'
+            f"{h.esc(ids_text)}" + (f"<ul>{kids}</ul>" if kids else "") + "</li>"
+        )
+
+    root = species_tree(r.exp)
+    return (
+        '<ul class="tree">' + node(root, None) + "</ul>"
+        "<p class=kind>IDs used: distinct IDs of the species that its parent CG's population "
+        "holds at the last logged epoch.</p>"
+    )
+
+
+def _tree_order(r: _Run) -> list[str] | None:
+    if r.exp is None:
+        return None
+    from hcce.experiments.summary import species_tree
+
+    out: list[str] = []
+
+    def walk(n: Any) -> None:
+        out.append(n.name)
+        for c in n.children:
+            walk(c)
+
+    walk(species_tree(r.exp))
+    return out
+
+
+def _evolution(r: _Run, stats: dict) -> str:
+    from hcce.viz.fitness import fitness_figure, measures_figure, read_measures
+
+    if r.metrics is None or not stats:
+        return h.note("no fitness logged yet (no epoch finished)")
+    out = h.figure(fitness_figure(stats, _tree_order(r)), "fitness per species per epoch")
+    if all(set(per) == {""} for per in stats.values()):
+        out += "<p class=kind>Fitness is eq. (1)'s product over tasks (the engine logs no " \
+               "per-task fitness).</p>"  # fmt: skip
+    measures = read_measures(r.metrics)
+    out += "<h3>Measures of each epoch's best assembly</h3>"
+    out += h.figure(measures_figure(measures), "measures of the best assembly per epoch") \
+        if measures else h.note("no measures logged")  # fmt: skip
+    ep = r.metrics.epochs()
+    cols = ("evaluations", "assemblies", "coverage", "best_score", "wall_time")
+    out += "<h3>Epochs</h3>" + h.table(
+        ("epoch", *cols),
+        [(int(e), *(ep[c][i] for c in cols)) for i, e in enumerate(ep["epoch"])],
+    )
+    return out
+
+
+def _structure(r: _Run) -> str:
+    from hcce.viz.structure import network_structure, structure_figure
+
+    spec = r.champion.experiment.model
+    out = []
+    for name, agent in network_structure(spec, r.champion.genomes).items():
+        out.append(f"<h3>{h.esc(name)}</h3>")
+        out.append(h.figure(structure_figure(agent), f"structure of {name}"))
+        out.append(h.table(
+            ("set", "radius", "rule", "η", "gain", "w0", "synapses"),
+            [(s.name, s.radius, f"{s.rule} {s.rule_name}", s.eta, s.gain, s.w0, s.synapses)
+             for s in agent.sets],
+        ))  # fmt: skip
+        out.append(h.table(
+            ("population", "grid", "alpha", "beta", "theta"),
+            [(p, "×".join(map(str, agent.e_grid if p == "E" else agent.i_grid)), v["alpha"],
+              v["beta"], v["theta"]) for p, v in agent.neurons.items()],
+        ))  # fmt: skip
+        if agent.links:
+            out.append(h.table(
+                ("link onto " + name, "active terminals"),
+                [(lk.name, f"{lk.n_active} of {len(lk.active)}") for lk in agent.links],
+            ))  # fmt: skip
+    return "".join(out)
+
+
+def _agent_kinds(exp: Any) -> list[tuple[str, str]]:
+    from hcce.experiments.evaluator import measure_config
+
+    mc = measure_config(exp)
+    kinds = [(a, k) for a, k in ((mc.wm_agent, "wm"), (mc.c_agent, "choice"),
+                                 (mc.r_agent, "reward")) if a is not None]  # fmt: skip
+    measured = {a for a, _ in kinds}
+    return kinds + [(a.name, "wm") for a in exp.model.agents if a.name not in measured]
+
+
+def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, str]:
+    """(activation section, trial section) from one replay per task."""
+    from hcce.experiments import replay as rp
+    from hcce.viz.activity import KINDS, heatmap_figure, state_patterns
+    from hcce.viz.trials import trial_figure
+
+    champ = r.champion
+    world = champ.experiment.world
+    acts, trials = [], []
+    for task in TASKS:
+        res = rp.replay(champ, task, lifetimes, seed, (), backend, trace=True)
+        acts.append(f"<h3>{task.upper()} rewards ({lifetimes} fresh lifetimes)</h3>")
+        for agent, kind in _agent_kinds(champ.experiment):
+            grid = champ.experiment.model.agent(agent).e_grid
+            pats = state_patterns(res.trace, res.pairs, agent, kind)
+            title = f"{agent}, {task.upper()}: by {KINDS[kind]}"
+            acts.append(h.figure(heatmap_figure(pats, grid, title), f"activation of {agent}"))
+        correct = np.asarray(res.trial_correct, bool)
+        trials.append(f"<h3>{task.upper()} rewards</h3>")
+        trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
+        n_trials = correct.shape[1]
+        rows = [(k, *("✓" if c else "·" for c in row)) for k, row in enumerate(correct)]
+        rows.append(("success", *(f"{x:.0%}" for x in correct.mean(0))))
+        trials.append(h.table(("lifetime", *(f"trial {t + 1}" for t in range(n_trials))), rows))
+        if n_trials > 2:
+            frac = correct[:, 2:].all(1).mean()
+            trials.append(f"<p>Correct in every trial from the third on: {frac:.0%} of "
+                          f"{lifetimes} lifetimes.</p>")  # fmt: skip
+        means = {m: float(v.mean()) for m, v in res.measures.items()}
+        trials.append(h.table(("measure", "mean over lifetimes"), sorted(means.items())))
+    return "".join(acts), "".join(trials)
+
+
+def _section(title: str, anchor: str, build: Callable[[], str], notes: list[str]) -> str:
+    try:
+        body = build()
+    except _RECOVERABLE as exc:
+        notes.append(f"{title}: {exc}")
+        body = h.note(f"this section could not be drawn: {exc}")
+    return f'<section id="{anchor}"><h2>{h.esc(title)}</h2>{body}</section>'
+
+
+def build_report(
+    run_dir: str | Path, *, lifetimes: int = 10, seed: int = 0, backend: str = "auto"
+) -> tuple[str, list[str]]:
+    """The report's HTML text and the notes on what is missing."""
+    r = _Run(Path(run_dir))
+    from hcce.viz.fitness import read_fitness
+
+    stats = read_fitness(r.metrics) if r.metrics is not None else {}
+    notes = r.notes
+    sections = [
+        _section("Run", "facts", lambda: _facts(r), notes),
+        _section("Species tree", "species", lambda: _tree(r, stats), notes),
+        _section("Evolution", "fitness", lambda: _evolution(r, stats), notes),
+    ]
+    missing = h.note("the run has no champion to show (see the notes above)")
+    if r.champion is not None:
+        sections.append(_section("Champion structure", "structure", lambda: _structure(r), notes))
+        try:
+            acts, trials = _behaviour(r, lifetimes, seed, backend)
+        except _RECOVERABLE as exc:
+            notes.append(f"replay of the champion: {exc}")
+            acts = trials = h.note(f"the replay of the champion failed: {exc}")
+    else:
+        sections.append(_section("Champion structure", "structure", lambda: missing, notes))
+        acts = trials = missing
+    sections.append(_section("Activation patterns", "activity", lambda: acts, notes))
+    sections.append(_section("Trials (Figs. 5–6)", "trials", lambda: trials, notes))
+    if r.metrics is not None:
+        r.metrics.close()
+    name = r.info.get("name") or r.path.name
+    head = f"<h1>hcce report: {h.esc(name)}</h1>"
+    if notes:
+        head += "".join(h.note(n) for n in notes)
+    return h.page(f"hcce report: {name}", head + "".join(sections)), notes
+
+
+def write_report(
+    run_dir: str | Path,
+    out_html: str | Path | None = None,
+    *,
+    lifetimes: int = 10,
+    seed: int = 0,
+    backend: str = "auto",
+    on_note: Callable[[str], None] | None = None,
+) -> Path:
+    """Write the report of ``run_dir`` (default ``RUN/report.html``); returns its path."""
+    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend)
+    out = Path(out_html) if out_html is not None else Path(run_dir) / "report.html"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(out)
+    for n in notes:
+        if on_note is not None:
+            on_note(n)
+    return out
