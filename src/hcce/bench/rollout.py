@@ -1,0 +1,172 @@
+"""The closed-loop benchmark (``hcce bench``, DESIGN §9): the stage-2 model driving the robot
+through whole lifetimes with plasticity and the measure reductions on, as an evaluation runs.
+
+Measured side by side in one process: rollout throughput at several batch sizes on the
+fastest brain path and the pure-JAX baseline; the NumPy reference step of the same network;
+the machine's fp32 matrix-multiply peak (NumPy) and a streaming ceiling (the simplest fused
+Hebbian update over as many synapses, jitted); compile time; peak memory; and a paper-scale
+epoch of ``redesign`` extrapolated from a measured fraction of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import resource
+import sys
+import time
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from hcce.bench.timing import best_time
+
+
+@dataclass(frozen=True)
+class Row:
+    path: str
+    batch: int
+    steps_per_s: float
+    compile_s: float
+
+
+def _setup(batch: int, quick: bool):
+    from hcce.bench.network import random_genomes
+    from hcce.experiments.evaluator import make_reducer, measure_config
+    from hcce.experiments.runner import resolve_experiment
+    from hcce.neural.params import build_params
+    from hcce.world.config import WorldConfig
+    from hcce.world.protocol import strategy_schedule
+
+    exp = resolve_experiment("redesign")
+    world = WorldConfig(trials=1, pair_steps=50) if quick else exp.world
+    exp = dataclasses.replace(exp, world=world)
+    params = build_params(exp.model, random_genomes(exp.model, batch))
+    schedule = np.broadcast_to(strategy_schedule("os", world), (batch, world.n_pairs))
+    lesion = np.zeros((batch, len(exp.model.agents)), np.float32)
+    return (
+        exp,
+        params,
+        jnp.asarray(schedule),
+        jnp.asarray(lesion),
+        make_reducer(exp),
+        measure_config(exp),
+    )
+
+
+def time_rollout(path: str, batch: int, quick: bool) -> Row:
+    from hcce.brain.rollout import RolloutConfig, lifetimes_jit
+
+    exp, params, schedule, lesion, reducer, mcfg = _setup(batch, quick)
+    config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
+    keys = jax.random.key(0)[None]  # common random numbers: one key for the batch
+    run = lambda: lifetimes_jit(params, keys, schedule, lesion, config, reducer)  # noqa: E731
+    start = time.perf_counter()
+    jax.block_until_ready(run())
+    first = time.perf_counter() - start
+    seconds = best_time(run, repeats=1 if quick else 2)
+    steps = batch * exp.world.lifetime_steps
+    return Row(path, batch, steps / seconds, max(first - seconds, 0.0))
+
+
+def matmul_peak(n: int) -> float:
+    """fp32 GFLOP/s of NumPy's matrix multiply (the machine's BLAS)."""
+    a = np.random.default_rng(0).random((n, n), dtype=np.float32)
+    seconds = best_time(lambda: a @ a, repeats=3)
+    return 2 * n**3 / seconds / 1e9
+
+
+def streaming_ceiling(n_synapses: int, batch: int) -> float:
+    """Synapse-updates/s of ``w <- clip(w + eta x y, 0, 1)``, one fused jitted pass."""
+    w = jnp.full((batch, n_synapses), 0.5, jnp.float32)
+    x = jnp.linspace(0, 1, n_synapses, dtype=jnp.float32)
+    update = jax.jit(lambda w: jnp.clip(w + 0.01 * x * 0.5, 0.0, 1.0))
+    seconds = best_time(lambda: update(w), repeats=5, warmup=True)
+    return batch * n_synapses / seconds
+
+
+def reference_rate(quick: bool) -> float:
+    from hcce.bench.models import stage2_spec
+    from hcce.bench.network import time_reference
+
+    return time_reference(stage2_spec(), 0.2 if quick else 2.0)
+
+
+def epoch_projection(rate: float, quick: bool) -> dict[str, float]:
+    """A paper-scale ``redesign`` epoch, from its budget and the measured rollout rate."""
+    from hcce.experiments.runner import resolve_experiment
+    from hcce.experiments.summary import epoch_budget
+
+    budget = epoch_budget(resolve_experiment("redesign"))
+    per_eval = budget["lifetimes_per_evaluation"] * budget["steps_per_lifetime"]
+    best = budget["max_evaluations"] * per_eval / rate
+    none = budget["top_assemblies"] * per_eval / rate
+    return {"epoch_seconds": best, "epoch_seconds_no_coverage": none, "epochs": 70}
+
+
+def measure(quick: bool) -> dict:
+    from hcce.brain.backend import resolve_backend
+
+    fastest = resolve_backend("auto")
+    batches = (8,) if quick else (32, 64, 128, 256)
+    rows = [time_rollout(fastest, b, quick) for b in batches]
+    if fastest != "jax":  # the straightforward dense masked plastic vmap, same run
+        rows.append(time_rollout("jax", batches[-1] if quick else 64, quick))
+    best = max((r for r in rows if r.path == fastest), key=lambda r: r.steps_per_s)
+    baseline = next(r for r in rows if r.path == "jax")
+    from hcce.bench.models import stage2_spec
+
+    synapses = stage2_spec().n_synapses
+    peak = matmul_peak(256 if quick else 1024)
+    ceiling = streaming_ceiling(synapses, 8 if quick else 64)
+    ref = reference_rate(quick)
+    projection = epoch_projection(best.steps_per_s, quick)
+    sups = best.steps_per_s * synapses
+    return {
+        "rows": [r.__dict__ for r in rows],
+        "path": fastest,
+        "best_batch": best.batch,
+        "assembly_steps_per_s": best.steps_per_s,
+        "synapse_updates_per_s": sups,
+        "baseline_ratio": best.steps_per_s / baseline.steps_per_s,
+        "reference_ratio": best.steps_per_s / ref,
+        "matmul_gflops": peak,
+        # a synapse update is ~10 flops (rule polynomial, drive, clip): a rough share of peak
+        "peak_fraction": sups * 10 / (peak * 1e9),
+        "streaming_fraction": sups / ceiling,
+        "epoch_seconds": projection["epoch_seconds"],
+        "projected_run_minutes": projection["epoch_seconds"] * 70 / 60,
+        "projected_run_minutes_no_coverage": projection["epoch_seconds_no_coverage"] * 70 / 60,
+        "compile_seconds": best.compile_s,
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "quick": quick,
+    }
+
+
+def run(quick: bool = False, console: Console | None = None, as_json: bool = False) -> dict:
+    out = measure(quick)
+    if as_json:
+        json.dump({k: v for k, v in out.items()}, sys.stdout)
+        sys.stdout.write("\n")
+        return out
+    console = console or Console()
+    table = Table(title="closed-loop rollout, stage-2 model (plasticity and measures on)")
+    for col in ("brain", "B", "assembly-steps/s", "compile s"):
+        table.add_column(col, justify="right")
+    for r in out["rows"]:
+        table.add_row(
+            r["path"], str(r["batch"]), f"{r['steps_per_s']:,.0f}", f"{r['compile_s']:.1f}"
+        )
+    console.print(table)
+    for key in ("assembly_steps_per_s", "synapse_updates_per_s", "baseline_ratio",
+                "reference_ratio", "matmul_gflops", "peak_fraction", "streaming_fraction",
+                "epoch_seconds", "projected_run_minutes", "projected_run_minutes_no_coverage",
+                "compile_seconds", "peak_memory_mb"):  # fmt: skip
+        console.print(f"  {key}: {out[key]:.4g}")
+    if quick:
+        console.print("  (quick: a short world and tiny batches; numbers are not the targets')")
+    return out
