@@ -124,6 +124,9 @@ def run(
     brain: str = typer.Option(None, help="brain step: auto, jax or native (C++ kernel)"),
     source: list[str] = typer.Option([], help="NAME=RUN_DIR for a source run (repeatable)"),
     resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
+    backend: str = typer.Option("local", help="evaluation backend: local or ray"),
+    address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
+    workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
 ) -> None:
     """Evolve an experiment, checkpointing every epoch; the champion is chosen at the end."""
     from hcce.experiments.runner import resolve_experiment, run_experiment
@@ -138,7 +141,10 @@ def run(
             out,
             seed=seed,
             epochs=epochs,
-            backend=brain,
+            brain=brain,
+            evaluation=backend,
+            address=address,
+            workers=workers,
             sources=_sources(source),
             resume=resume,
             on_epoch=progress.callback(),
@@ -149,7 +155,12 @@ def run(
 
 @app.command()
 @friendly
-def resume(run_dir: Path = typer.Argument(..., help="an unfinished run directory")) -> None:
+def resume(
+    run_dir: Path = typer.Argument(..., help="an unfinished run directory"),
+    backend: str = typer.Option("local", help="evaluation backend: local or ray"),
+    address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
+    workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
+) -> None:
     """Continue a killed run from its last complete epoch."""
     from hcce import store
     from hcce.experiments.runner import run_experiment
@@ -163,6 +174,7 @@ def resume(run_dir: Path = typer.Argument(..., help="an unfinished run directory
     with EpochProgress(console, rundir.name, epochs or 0) as progress:
         champion = run_experiment(
             config, run_dir, seed=rundir.seed, epochs=epochs, resume=True,
+            evaluation=backend, address=address, workers=workers,
             on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),
         )  # fmt: skip
     console.print(f"run finished: {run_dir} (champion {champion})")

@@ -89,14 +89,24 @@ def evaluate_batch(
     evaluate: Evaluate, batch: Batch, key: jax.Array, chunk_size: int | None
 ) -> MeasureTable:
     """``evaluate`` on ``batch`` (``K`` assemblies), in chunks of exactly ``chunk_size``
-    (the last padded by repeating the last assembly) all with the same ``key``."""
+    (the last padded by repeating the last assembly) all with the same ``key``.
+
+    An ``evaluate`` with a ``map(chunks, key) -> [measures, ...]`` method gets all the chunks
+    at once (a distributed backend evaluates them in parallel); otherwise one call per chunk.
+    """
     size = len(next(iter(batch.values())))
     if chunk_size is None:
         return _check_measures(evaluate(batch, key), size)
+    starts = range(0, size, chunk_size)
+    chunks = [
+        {n: g[np.minimum(np.arange(start, start + chunk_size), size - 1)] for n, g in batch.items()}
+        for start in starts
+    ]
+    mapped = getattr(evaluate, "map", None)
+    outs = mapped(chunks, key) if callable(mapped) else (evaluate(c, key) for c in chunks)
     parts = []
-    for start in range(0, size, chunk_size):
-        idx = np.minimum(np.arange(start, start + chunk_size), size - 1)
-        out = _check_measures(evaluate({n: g[idx] for n, g in batch.items()}, key), chunk_size)
+    for start, raw in zip(starts, outs, strict=True):
+        out = _check_measures(raw, chunk_size)
         keep = min(chunk_size, size - start)
         parts.append({t: {m: v[:keep] for m, v in ms.items()} for t, ms in out.items()})
     return {

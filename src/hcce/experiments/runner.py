@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from hcce import coevo, store
+from hcce import coevo, parallel, store
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
 from hcce.experiments.build import Source, build_species, engine_config
@@ -80,14 +80,16 @@ class Setup:
     backend: str
 
 
-def prepare(exp: Experiment, sources: Mapping[str, Source], backend: str | None = None) -> Setup:
+def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = None) -> Setup:
+    """Engine and in-process evaluator of ``exp``; ``brain``: the brain step (auto, jax,
+    native; default the experiment's ``[evaluation] backend``)."""
     try:
         engine = coevo.make_engine(
             build_species(exp, sources), engine_config(exp, measure_names(exp))
         )
     except coevo.CoevoError as exc:
         raise ExperimentError(f"{exp.source}: {exc}") from None
-    name = resolve_backend(backend or exp.evaluation.backend)
+    name = resolve_backend(brain or exp.evaluation.backend)
     evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
     return Setup(exp, engine, evaluator, name)
 
@@ -101,31 +103,44 @@ def run_experiment(
     *,
     seed: int | None = None,
     epochs: int | None = None,
-    backend: str | None = None,
+    brain: str | None = None,
+    evaluation: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
     sources: Mapping[str, str | Path] | None = None,
     resume: bool = False,
     on_epoch: OnEpoch | None = None,
     command: str = "",
 ) -> Path:
-    """Run (or resume) an experiment into ``out``; returns the champion file."""
+    """Run (or resume) an experiment into ``out``; returns the champion file.
+
+    ``brain``: the brain step (auto, jax, native); ``evaluation``: where assemblies are
+    evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``/``workers`` for
+    ``ray``). The backend starts (and is checked) before anything is written."""
     exp = resolve_experiment(name_or_path)
     out = Path(out)
-    setup = prepare(exp, resolve_sources(exp, out, sources or {}), backend)
+    setup = prepare(exp, resolve_sources(exp, out, sources or {}), brain)
     seed = exp.seed if seed is None else seed
     n_epochs = exp.epochs if epochs is None else epochs
-    record = {"brain": setup.backend, "platform": platform.machine(), "jax": _jax_info()}
     meta = {"command": command, "epochs": n_epochs, "sources": sorted(source_runs(exp))}
     start = time.perf_counter()
-    with store.RunDir.create(
-        out, exp.text, exp.name, seed=seed, backend=record, meta=meta, resume=resume
-    ) as run:
-        state = store.evolve(run, setup.engine, setup.evaluator, n_epochs, on_epoch=on_epoch)
-        champion = coevo.select_champion(setup.engine, state, setup.evaluator)
+    with (
+        parallel.make_backend(
+            evaluation, exp, setup.backend, address=address, workers=workers
+        ) as evaluate,
+        store.RunDir.create(
+            out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,
+            backend={"brain": evaluate.brain, "platform": platform.machine(),
+                     "jax": _jax_info(), **evaluate.describe()},
+        ) as run,
+    ):  # fmt: skip
+        state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch)
+        champion = coevo.select_champion(setup.engine, state, evaluate)
         path = store.save_coevo_champion(
             run,
             champion,
             model_to_dict(exp.model),
-            meta={"experiment_text": exp.text, "backend": setup.backend},
+            meta={"experiment_text": exp.text, "backend": evaluate.brain},
         )
         run.finish(
             {

@@ -1,0 +1,7 @@
+"""The one error of the evaluation backends (a ValueError: the CLI prints it as one line)."""
+
+from __future__ import annotations
+
+
+class BackendError(ValueError):
+    """A backend cannot start or cannot finish: bad address, missing extra, version skew."""

@@ -1,0 +1,319 @@
+"""The ``ray`` backend: an epoch's chunks evaluated by Ray actors that keep an evaluator warm.
+
+Start-up (before any work): start a local cluster (no address) or join one (``"auto"``,
+``HOST:PORT``, ``ray://...``); create ``workers`` actors of ``cpus_per_worker`` CPUs each, with
+``HCCE_THREADS`` and ``XLA_FLAGS`` limited to those CPUs (:func:`.worker.worker_env`, set
+through the actor's ``runtime_env`` so they hold before JAX is imported); the experiment's
+text is put in the object store once and every actor builds its evaluator from it. Each
+actor reports its hcce and JAX versions and its brain step; a mismatch with the driver is a
+:class:`BackendError` (one line) before any chunk is sent.
+
+Per epoch, :meth:`RayBackend.map` keeps every actor busy with up to ``depth`` chunks (the
+first free actor takes the next chunk), all with the epoch's key. Fault tolerance, with the
+same numbers whatever happens (a row depends on its genomes and the key alone, and every
+chunk has the one compiled shape):
+
+* an actor that dies (``RayActorError``: killed, crashed, its node lost) is replaced by a
+  fresh actor from the same shipped experiment; its chunks go back to the queue, first in
+  line, for whichever actor is free (up to ``max_attempts`` failures per chunk);
+* a straggler: a chunk running longer than ``straggler_factor`` times the median chunk time
+  (at least ``straggler_min_s``) is submitted again to an idle actor; the first result wins.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import statistics
+import time
+import warnings
+from collections import Counter, deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+import hcce
+
+from .errors import BackendError
+from .worker import EvaluatorWorker, encode_key, worker_env
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise BackendError('the ray backend needs the ray extra: pip install "hcce[ray]"') from None
+    return ray
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A ``HOST:PORT`` address that nothing listens on fails now, not after Ray's retries."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise BackendError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise BackendError(f"cannot reach a Ray cluster at {address}: {exc}") from None
+
+
+@dataclass
+class _Task:
+    index: int
+    slot: int
+    generation: int
+    started: float
+
+
+class RayBackend:
+    """``evaluate(batch, key)`` and ``evaluate.map(chunks, key)`` on Ray actors."""
+
+    name = "ray"
+    depth = 2  # chunks in flight per actor: the next one is queued while one runs
+
+    def __init__(
+        self,
+        experiment_text: str,
+        brain: str,
+        lifetimes: int,
+        *,
+        address: str | None = None,
+        workers: int | None = None,
+        cpus_per_worker: int | None = None,
+        gpus_per_worker: float = 0.0,
+        start_timeout_s: float = 600.0,
+        max_attempts: int = 3,
+        straggler_factor: float = 5.0,
+        straggler_min_s: float = 30.0,
+    ) -> None:
+        if workers is not None and workers < 1:
+            raise BackendError(f"--workers must be >= 1, got {workers}")
+        ray = self._ray = import_ray()
+        self.max_attempts = max_attempts
+        self.straggler_factor, self.straggler_min_s = straggler_factor, straggler_min_s
+        self._times: list[float] = []
+        self.replaced = 0  # actors replaced after dying
+        self._started = self._connect(address, workers, cpus_per_worker)
+        self.address = address or "local"
+        total = int(ray.cluster_resources().get("CPU", 0))
+        self.workers = workers or max(1, total // (cpus_per_worker or 1))
+        self.cpus = cpus_per_worker or max(1, total // self.workers)
+        if self.workers * self.cpus > total:
+            self.close()
+            raise BackendError(
+                f"{self.workers} workers x {self.cpus} CPUs need {self.workers * self.cpus} "
+                f"CPUs; the Ray cluster at {self.address} has {total}"
+            )
+        cache = _compile_cache_dir()
+        self._options = {
+            "num_cpus": self.cpus,
+            "num_gpus": gpus_per_worker,
+            "max_restarts": 0,  # a dead actor is replaced by a fresh one (_replace)
+            "runtime_env": {"env_vars": worker_env(self.cpus, cache)},
+        }
+        self._args = (ray.put(experiment_text), brain, lifetimes, worker_env(self.cpus, cache))
+        self._cls = ray.remote(EvaluatorWorker)
+        self._actors = [self._spawn() for _ in range(self.workers)]
+        self._generation = [0] * self.workers
+        try:
+            self.infos = self._check_workers(start_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+        self.brain = self.infos[0]["brain"]
+
+    # -- start-up -------------------------------------------------------------------------
+
+    def _connect(self, address: str | None, workers: int | None, cpus: int | None) -> bool:
+        """Join or start a cluster; True if this backend started it (and shuts it down)."""
+        import logging
+
+        ray = self._ray
+        if ray.is_initialized():
+            return False
+        if address not in (None, "auto") and not address.startswith("ray://"):
+            _check_reachable(address)
+        if address is None:
+            n = os.cpu_count() or 1
+            if workers:
+                n = workers * (cpus or max(1, n // workers))
+            kwargs = {"address": "local", "num_cpus": n, "include_dashboard": False}
+        else:
+            kwargs = {"address": address}
+        try:
+            with warnings.catch_warnings():
+                # Ray forks its daemons with a preexec_fn; JAX warns at any fork of a process
+                # that imported it, but the children exec Ray's binaries at once.
+                warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+                ray.init(**kwargs, log_to_driver=False, logging_level=logging.WARNING)
+        except Exception as exc:
+            where = "start a local Ray cluster" if address is None else f"join Ray at {address}"
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise BackendError(f"cannot {where}: {first}") from None
+        return True
+
+    def _spawn(self):
+        return self._cls.options(**self._options).remote(*self._args)
+
+    def _check_workers(self, timeout: float) -> list[dict]:
+        ray = self._ray
+        try:
+            infos = ray.get([a.info.remote() for a in self._actors], timeout=timeout)
+        except ray.exceptions.GetTimeoutError:
+            raise BackendError(
+                f"the {self.workers} Ray workers did not start within {timeout:.0f} s "
+                f"(does the cluster have {self.cpus} free CPUs per worker?)"
+            ) from None
+        except ray.exceptions.RayError as exc:
+            first = str(exc).strip().splitlines()[-1]
+            raise BackendError(
+                f"a Ray worker failed to start (is hcce installed?): {first}"
+            ) from None
+        import jax
+
+        for info in infos:
+            where = f"worker on {info['node']} (pid {info['pid']})"
+            if info["version"] != hcce.__version__:
+                raise BackendError(
+                    f"{where} runs hcce {info['version']}, this driver hcce {hcce.__version__}: "
+                    "install the same version on every node"
+                )
+            if info["error"]:
+                raise BackendError(f"{where} cannot build the evaluator: {info['error']}")
+            if info.get("jax") != jax.__version__:
+                raise BackendError(
+                    f"{where} runs jax {info.get('jax')}, this driver jax {jax.__version__}: "
+                    "results are bit-identical only for one XLA version"
+                )
+        brains = sorted({info["brain"] for info in infos})
+        if len(brains) > 1:
+            raise BackendError(
+                f"the workers resolved the brain step differently ({', '.join(brains)}): "
+                "pass --brain jax or --brain native"
+            )
+        return infos
+
+    # -- evaluation -----------------------------------------------------------------------
+
+    def __call__(self, batch: Mapping[str, np.ndarray], key) -> dict:
+        return self.map([batch], key)[0]
+
+    def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key) -> list[dict]:
+        """Measures of every chunk, in order; all with ``key``, spread over the actors."""
+        ray = self._ray
+        lost = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError)
+        key_data, impl = encode_key(key)
+        results: list[dict | None] = [None] * len(chunks)
+        pending = deque(range(len(chunks)))
+        inflight: dict = {}
+        copies: Counter = Counter()
+        failures: Counter = Counter()
+        load = [0] * self.workers
+
+        def submit(index: int, slot: int) -> None:
+            ref = self._actors[slot].evaluate.remote(chunks[index], key_data, impl)
+            inflight[ref] = _Task(index, slot, self._generation[slot], time.perf_counter())
+            copies[index] += 1
+            load[slot] += 1
+
+        remaining = len(chunks)
+        while remaining:
+            while pending and min(load) < self.depth:
+                submit(pending.popleft(), load.index(min(load)))
+            ready, _ = ray.wait(list(inflight), num_returns=1, timeout=1.0)
+            if not ready:
+                self._resubmit_stragglers(inflight, copies, load, results, submit)
+                continue
+            task = inflight.pop(ready[0])
+            copies[task.index] -= 1
+            load[task.slot] -= 1
+            try:
+                out = ray.get(ready[0])
+            except lost as exc:
+                self._replace(task.slot, task.generation)
+                if results[task.index] is None and copies[task.index] == 0:
+                    failures[task.index] += 1
+                    if failures[task.index] >= self.max_attempts:
+                        raise BackendError(
+                            f"chunk {task.index} lost {failures[task.index]} workers; "
+                            f"giving up: {str(exc).strip().splitlines()[0]}"
+                        ) from None
+                    pending.appendleft(task.index)
+                continue
+            if results[task.index] is None:
+                results[task.index] = out
+                remaining -= 1
+                self._times.append(time.perf_counter() - task.started)
+        for ref in inflight:  # duplicates of chunks already done
+            self._cancel(ref)
+        return results
+
+    def _resubmit_stragglers(self, inflight, copies, load, results, submit) -> None:
+        if len(self._times) < 2 or 0 not in load:
+            return
+        limit = max(self.straggler_min_s, self.straggler_factor * statistics.median(self._times))
+        now = time.perf_counter()
+        for task in list(inflight.values()):
+            idle = [s for s in range(self.workers) if load[s] == 0 and s != task.slot]
+            if not idle:
+                return
+            late = now - task.started > limit
+            if late and results[task.index] is None and copies[task.index] == 1:
+                submit(task.index, idle[0])
+
+    def _replace(self, slot: int, generation: int) -> None:
+        """A fresh actor in ``slot`` (once per death: its other chunks fail the same way)."""
+        if self._generation[slot] != generation:
+            return
+        self._cancel_actor(self._actors[slot])
+        self._actors[slot] = self._spawn()
+        self._generation[slot] += 1
+        self.replaced += 1
+
+    def _cancel(self, ref) -> None:
+        with contextlib.suppress(Exception):  # finished, or not cancellable: result ignored
+            self._ray.cancel(ref)
+
+    def _cancel_actor(self, actor) -> None:
+        with contextlib.suppress(Exception):  # already gone
+            self._ray.kill(actor, no_restart=True)
+
+    # -- bookkeeping ----------------------------------------------------------------------
+
+    def actors(self) -> list:
+        """The live actor handles (the fault test kills one)."""
+        return list(self._actors)
+
+    def describe(self) -> dict:
+        return {
+            "evaluation": self.name,
+            "address": self.address,
+            "workers": self.workers,
+            "cpus_per_worker": self.cpus,
+            "nodes": sorted({info["node"] for info in self.infos}),
+            "ray": self._ray.__version__,
+        }
+
+    def close(self) -> None:
+        for actor in getattr(self, "_actors", []):
+            self._cancel_actor(actor)
+        self._actors = []
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+        self._started = False
+
+    def __enter__(self) -> RayBackend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _compile_cache_dir() -> str | None:
+    """The driver's persistent compile cache, if it has one (actors then share it)."""
+    import jax
+
+    path = jax.config.jax_compilation_cache_dir
+    return str(path) if path else None

@@ -1,0 +1,86 @@
+"""Backend selection, bad input as one-line errors, and the engine's ``map`` hook."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
+from experiment_cases import STAGE_1, write
+
+from hcce import coevo, parallel
+from hcce.cli import app
+from hcce.experiments.runner import prepare, resolve_experiment
+
+
+@pytest.fixture
+def experiment(tmp_path) -> Path:
+    return write(tmp_path, "s1", STAGE_1)
+
+
+def test_local_backend_is_the_evaluator(experiment) -> None:
+    exp = resolve_experiment(experiment)
+    setup = prepare(exp, {}, "jax")
+    with parallel.make_backend("local", exp, "jax") as local:
+        assert local.describe()["evaluation"] == "local"
+        a, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), local, 1)
+    b, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), setup.evaluator, 1)
+    for name in setup.engine.names:
+        np.testing.assert_array_equal(a.fitness[name], b.fitness[name])
+
+
+def test_engine_uses_map_when_present() -> None:
+    """All chunks in one ``map`` call (padded to the chunk size), the same result."""
+
+    def evaluate(batch, key):
+        return {"t": {"score": batch["A"].sum(1)}}
+
+    class Mapped:
+        def __init__(self) -> None:
+            self.calls: list[int] = []
+
+        def __call__(self, batch, key):
+            raise AssertionError("map should be used")
+
+        def map(self, chunks, key):
+            self.calls.append(len(chunks))
+            assert all(len(c["A"]) == 4 for c in chunks)
+            return [evaluate(c, key) for c in chunks]
+
+    batch = {"A": np.random.default_rng(0).random((10, 3))}
+    key = coevo.keys.evaluation_key(0, 0)
+    mapped = Mapped()
+    got = coevo.evaluate_batch(mapped, batch, key, chunk_size=4)
+    want = coevo.evaluate_batch(evaluate, batch, key, chunk_size=4)
+    assert mapped.calls == [3]
+    np.testing.assert_array_equal(got["t"]["score"], want["t"]["score"])
+
+
+def test_unknown_backend_and_ray_options_without_ray(experiment) -> None:
+    exp = resolve_experiment(experiment)
+    with pytest.raises(parallel.BackendError, match="unknown evaluation backend 'spark'"):
+        parallel.make_backend("spark", exp, "jax")
+    with pytest.raises(parallel.BackendError, match="need --backend ray"):
+        parallel.make_backend("local", exp, "jax", workers=2)
+
+
+def test_missing_extra_is_one_line(experiment, monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(parallel.BackendError, match=r'pip install "hcce\[ray\]"'):
+        parallel.make_backend("ray", resolve_experiment(experiment), "jax")
+
+
+def test_unreachable_address_is_one_line_before_any_work(experiment, tmp_path) -> None:
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install hcce[ray])")
+    out = tmp_path / "run"
+    result = CliRunner().invoke(
+        app,
+        ["run", str(experiment), "--out", str(out), "--backend", "ray", "--address", "127.0.0.1:1"],
+    )
+    assert result.exit_code == 2
+    assert "cannot reach a Ray cluster at 127.0.0.1:1" in result.output
+    assert not out.exists()

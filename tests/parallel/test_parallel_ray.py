@@ -1,0 +1,119 @@
+"""The ray backend on a real local Ray cluster (2 CPUs): the same populations, fitness and
+champion as the local backend, for 1 and 2 workers, also when an actor dies mid-epoch."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install hcce[ray])")
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
+from experiment_cases import STAGE_1, write  # noqa: E402
+
+from hcce import coevo, parallel, store  # noqa: E402
+from hcce.experiments.runner import prepare, resolve_experiment, run_experiment  # noqa: E402
+
+# ray.init forks its daemons from this process, where JAX is imported: JAX warns at the fork
+# (the children exec at once); the backend silences the same warning around ray.init.
+pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory) -> Path:
+    return write(tmp_path_factory.mktemp("files"), "s1", STAGE_1)
+
+
+@pytest.fixture(scope="module")
+def local_run(experiment, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "local"
+    run_experiment(experiment, out, brain="jax")
+    return out
+
+
+def outcome(run_dir: Path) -> dict[str, np.ndarray]:
+    """Final populations and fitness (checkpoint arrays) and the champion's genomes."""
+    arrays = dict(store.RunDir.open(run_dir).load_latest().arrays)
+    genomes = store.load_champion(run_dir).genomes
+    return arrays | {f"champion/{k}": np.asarray(v) for k, v in genomes.items()}
+
+
+def assert_identical(a: dict, b: dict) -> None:
+    assert sorted(a) == sorted(b)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+@pytest.mark.parametrize("workers", [2, 1])
+def test_ray_matches_local(cluster, experiment, local_run, tmp_path, workers) -> None:
+    out = tmp_path / f"ray{workers}"
+    run_experiment(experiment, out, brain="jax", evaluation="ray", workers=workers)
+    assert_identical(outcome(out), outcome(local_run))
+    record = store.RunDir.open(out).info["backend"]
+    assert record["evaluation"] == "ray"
+    assert record["workers"] == workers
+    assert record["brain"] == "jax"
+    assert store.RunDir.open(local_run).info["backend"]["evaluation"] == "local"
+
+
+class KillOnFirstWait:
+    """Stands in for the ``ray`` module inside the backend: kills one actor the first time
+    the backend waits for results, i.e. with that actor's chunks in flight."""
+
+    def __init__(self, backend) -> None:
+        self.backend, self.killed = backend, False
+
+    def __getattr__(self, name):
+        return getattr(ray, name)
+
+    def wait(self, *args, **kwargs):
+        if not self.killed:
+            self.killed = True
+            ray.kill(self.backend.actors()[0])
+        return ray.wait(*args, **kwargs)
+
+
+def test_killed_actor_epoch_completes(cluster, experiment) -> None:
+    exp = resolve_experiment(experiment)
+    setup = prepare(exp, {}, "jax")
+    local = coevo.init(setup.engine, seed=3)
+    local, _ = coevo.run(setup.engine, local, setup.evaluator, n_epochs=2)
+    with parallel.make_backend("ray", exp, "jax", workers=2) as backend:
+        state = coevo.init(setup.engine, seed=3)
+        state, _ = coevo.epoch(setup.engine, state, backend)  # warm: both actors compiled
+        backend._ray = KillOnFirstWait(backend)
+        state, _ = coevo.epoch(setup.engine, state, backend)
+        assert backend._ray.killed
+        assert backend.replaced >= 1
+        champion = coevo.select_champion(setup.engine, state, backend)
+    for name in setup.engine.names:
+        np.testing.assert_array_equal(state.populations[name], local.populations[name])
+        np.testing.assert_array_equal(state.fitness[name], local.fitness[name])
+    expected = coevo.select_champion(setup.engine, local, setup.evaluator)
+    assert champion.ids == expected.ids
+    assert champion.score == expected.score
+
+
+def test_version_mismatch_is_one_line(cluster, experiment, monkeypatch) -> None:
+    import hcce
+
+    monkeypatch.setattr(hcce, "__version__", "0.0.0-other")
+    with pytest.raises(parallel.BackendError, match=r"runs hcce .* this driver hcce 0\.0\.0-other"):
+        parallel.make_backend("ray", resolve_experiment(experiment), "jax", workers=1)
+
+
+def test_too_many_workers(cluster, experiment) -> None:
+    with pytest.raises(parallel.BackendError, match="need 6 CPUs"):
+        parallel.make_backend(
+            "ray", resolve_experiment(experiment), "jax", workers=3, cpus_per_worker=2
+        )
