@@ -152,6 +152,16 @@ def test_older_formats_are_named(runs: Path, tmp_path: Path) -> None:
     assert 'data-species="top"' in text and text.count('<img class="figure"') == 2
 
 
+def test_cli_inspect_of_a_redesign_shows_where_species_came_from(runs: Path) -> None:
+    result = CliRunner().invoke(app, ["inspect", str(runs / "v2")])
+    assert result.exit_code == 0, result.output
+    rows = {
+        ln.split()[0]: ln for ln in result.output.split("species")[-1].splitlines() if ln.strip()
+    }
+    assert "frozen (one) from v1" in rows["G"] and "frozen (one) from v1" in rows["A"]
+    assert "seeded from v1" in rows["SC"] and "new" in rows["H"] and "new" in rows["B"]
+
+
 def test_cli_refuses_what_is_no_run(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["report", str(tmp_path)])
     assert result.exit_code == 2
