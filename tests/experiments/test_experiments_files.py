@@ -93,3 +93,35 @@ def test_malformed_toml_names_the_line(tmp_path: Path) -> None:
     path = write(tmp_path, "s1", STAGE_1.replace('name = "s1"', 'name = "s1'))
     with pytest.raises(ExperimentError, match=r"s1\.toml: malformed TOML: .*line 3"):
         resolve_experiment(path)
+
+
+@pytest.mark.parametrize("brain", ["jax", "native"])
+def test_evaluator_rows_do_not_depend_on_their_place(brain: str) -> None:
+    """Common random numbers and the similarity order: permuting the batch permutes the
+    measures, bit for bit."""
+    import jax
+    import numpy as np
+
+    from hcce.experiments.evaluator import Evaluator, similarity_order
+
+    exp = experiment_from_text(STAGE_1.replace('backend = "jax"', 'backend = "auto"'), "s1")
+    rng = np.random.default_rng(0)
+    lengths = exp.model.genome_lengths()
+    batch = {n: rng.random((8, d)) for n, d in lengths.items()}
+    batch["A"][4:] = batch["A"][0]  # assemblies sharing A's genome end up side by side
+    order = list(similarity_order(exp, batch))
+    places = sorted(order.index(i) for i in (0, 4, 5, 6, 7))
+    assert places == list(range(places[0], places[0] + 5))
+    if brain == "native":
+        from hcce.neural.native import available
+
+        ok, why = available()
+        if not ok:
+            pytest.skip(f"native kernel unavailable: {why}")
+    evaluate = Evaluator(exp, brain)
+    key = jax.random.key(3)
+    a = evaluate(batch, key)
+    perm = rng.permutation(8)
+    b = evaluate({n: g[perm] for n, g in batch.items()}, key)
+    for m, v in a["ss"].items():
+        assert np.array_equal(v[perm], b["ss"][m]), m
