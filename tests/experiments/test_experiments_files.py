@@ -97,21 +97,17 @@ def test_malformed_toml_names_the_line(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("brain", ["jax", "native"])
 def test_evaluator_rows_do_not_depend_on_their_place(brain: str) -> None:
-    """Common random numbers and the similarity order: permuting the batch permutes the
-    measures, bit for bit."""
+    """Common random numbers, and rows computed independently of their lane group: permuting
+    the batch permutes the measures, bit for bit."""
     import jax
     import numpy as np
 
-    from hcce.experiments.evaluator import Evaluator, similarity_order
+    from hcce.experiments.evaluator import Evaluator
 
     exp = experiment_from_text(STAGE_1.replace('backend = "jax"', 'backend = "auto"'), "s1")
     rng = np.random.default_rng(0)
     lengths = exp.model.genome_lengths()
     batch = {n: rng.random((8, d)) for n, d in lengths.items()}
-    batch["A"][4:] = batch["A"][0]  # assemblies sharing A's genome end up side by side
-    order = list(similarity_order(exp, batch))
-    places = sorted(order.index(i) for i in (0, 4, 5, 6, 7))
-    assert places == list(range(places[0], places[0] + 5))
     if brain == "native":
         from hcce.neural.native import available
 

@@ -62,21 +62,6 @@ def lifetime_keys(epoch_key: jax.Array, n_tasks: int, n_lifetimes: int) -> jax.A
     )
 
 
-def similarity_order(exp: Experiment, batch: Mapping[str, np.ndarray]) -> np.ndarray:
-    """An order of the K assemblies that puts those sharing agent genomes next to each other,
-    largest agents first, so SIMD lane groups of the native kernel share their synapse masks
-    (a group reads every synapse live in any of its lanes). Each row's results do not depend
-    on its place in the batch, so this changes speed, never results."""
-    spec = exp.model
-    size = {a.name: (a.n_e + a.n_i) * a.n_e for a in spec.agents}
-    labels = [
-        np.unique(np.asarray(batch[name]), axis=0, return_inverse=True)[1].reshape(-1)
-        for name in sorted(size, key=size.get)  # np.lexsort: the last key is the primary one
-        if name in batch
-    ]
-    return np.lexsort(labels) if labels else np.arange(next(iter(batch.values())).shape[0])
-
-
 @dataclass(frozen=True)
 class Evaluator:
     """A callable ``evaluate(batch, key) -> {task: {measure: [K]}}`` for one experiment."""
@@ -106,9 +91,7 @@ class Evaluator:
         tasks = list(exp.tasks)
         k = next(iter(batch.values())).shape[0]
         reps = len(tasks) * self.lifetimes
-        order = similarity_order(exp, batch)
-        back = np.argsort(order)
-        genomes = {name: np.tile(np.asarray(g)[order], (reps, 1)) for name, g in batch.items()}
+        genomes = {name: np.tile(np.asarray(g), (reps, 1)) for name, g in batch.items()}
         params = build_params(exp.model, genomes)
         keys = lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1)  # one per group of k
         schedule = np.repeat(
@@ -125,7 +108,7 @@ class Evaluator:
         for i, task in enumerate(tasks):
             rows = slice(i * self.lifetimes * k, (i + 1) * self.lifetimes * k)
             out[task] = {
-                m: np.asarray(v[rows]).reshape(self.lifetimes, k, *v.shape[1:])[:, back]
+                m: np.asarray(v[rows]).reshape(self.lifetimes, k, *v.shape[1:])
                 for m, v in reduced.items()
                 if np.ndim(v) >= 1
             }
