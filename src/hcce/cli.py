@@ -31,6 +31,7 @@ errors = Console(stderr=True)
 
 # Benchmarks live inside the package (DESIGN §2); name -> module with run(quick, console).
 BENCHMARKS = {
+    "rollout": "hcce.bench.rollout",
     "network": "hcce.bench.network",
     "world": "hcce.bench.world",
     "coevo": "hcce.coevo.bench",
@@ -75,17 +76,24 @@ def version() -> None:
 
 @app.command()
 def bench(
-    name: str = typer.Argument(..., help=f"which benchmark: {', '.join(BENCHMARKS)}"),
+    name: str = typer.Argument("rollout", help=f"which benchmark: {', '.join(BENCHMARKS)}"),
     quick: bool = typer.Option(False, help="tiny sizes, a smoke run"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout only)"),
     host_devices: int = typer.Option(2, min=1, help="XLA:CPU host devices to expose"),
 ) -> None:
-    """Run a benchmark and print throughput ratios measured side by side."""
+    """Run a benchmark and print throughput ratios measured side by side (default: the
+    closed-loop rollout of the stage-2 model, DESIGN §9)."""
     if name not in BENCHMARKS:
         known = ", ".join(BENCHMARKS)
         raise _fail(f"unknown benchmark {name!r}; choose one of: {known}")
+    if as_json and name != "rollout":
+        raise _fail("--json is only available for the rollout benchmark")
     configure_host_devices(host_devices)
     module = importlib.import_module(BENCHMARKS[name])
-    module.run(quick=quick, console=console)
+    if as_json:
+        module.run(quick=quick, console=console, as_json=True)
+    else:
+        module.run(quick=quick, console=console)
 
 
 @app.command()
