@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from hcce.brain.backend import brain_ops
+from hcce.brain.backend import brain_ops, read_out
 from hcce.neural.params import NetworkParams
 from hcce.world.config import WorldConfig
 from hcce.world.env import reset_batch, step_batch
@@ -105,9 +105,8 @@ def lifetimes(
     def body(carry, t):
         env, brain, acc, obs = carry
         brain = ops.step(prepared, brain, obs, lesion)
-        action = ops.motor(prepared, brain, lesion)
+        action, acts = read_out(ops, prepared, brain, lesion, config.record)
         obs, env, _, _, info = world_step(env, action, t)
-        acts = {name: ops.excitatory(prepared, brain, name) for name in config.record}
         if reducer:
             acc = jax.vmap(reducer.update)(acc, info, acts)
         out = ({f: info[f] for f in TRACE_FIELDS}, acts) if trace else None

@@ -235,6 +235,21 @@ def native_outputs(nparams: NativeParams, nstate: NativeState, agent: str) -> ja
     return from_lanes(nstate.acts[:, act_off : act_off + n_e], nparams.layout.batch)
 
 
+def native_outputs_many(
+    nparams: NativeParams, nstate: NativeState, agents: tuple[str, ...]
+) -> dict[str, jax.Array]:
+    """:func:`native_outputs` of several agents with one lane-to-batch transpose."""
+    names = [a.name for a in nparams.spec.agents]
+    parts, spans, start = [], {}, 0
+    for agent in agents:
+        n_e, _, _, _, _, act_off, _, _ = _agent_meta(nparams.layout, names.index(agent))
+        parts.append(nstate.acts[:, act_off : act_off + n_e])
+        spans[agent] = (start, start + n_e)
+        start += n_e
+    flat = from_lanes(jnp.concatenate(parts, axis=1), nparams.layout.batch)
+    return {agent: flat[:, a:b] for agent, (a, b) in spans.items()}
+
+
 def native_motor(nparams: NativeParams, nstate: NativeState, lesion=None) -> jax.Array:
     """Wheel speeds ``[B, 2]``, as :func:`hcce.neural.network.motor_command`."""
     spec = nparams.spec
