@@ -107,8 +107,9 @@ def heatmap_figure(
     top = vmax if vmax is not None else max([float(img.max()) for img in present] + [1e-9])
     both = len(present) == 2 and len(items) == 2
     n = len(items) + (1 if both else 0)
-    fig = Figure(figsize=(2.6 * n + 0.6, 2.9))
+    fig = Figure(figsize=(2.6 * n + 0.6, 3.1))
     axes = fig.subplots(1, n, squeeze=False)[0]
+    fig.subplots_adjust(top=0.78, bottom=0.05)  # room for the title above the panel titles
     image = None
     for ax, (label, img, steps) in zip(axes, items, strict=False):
         ax.set_xticks([])
@@ -137,5 +138,5 @@ def heatmap_figure(
         ax.set_title(f"{items[1][0]} − {items[0][0]}", fontsize=9)
         fig.colorbar(shown, ax=ax, shrink=0.8)
     if title:
-        fig.suptitle(title, fontsize=10)
+        fig.suptitle(title, fontsize=10, y=0.97)
     return fig

@@ -61,6 +61,9 @@ def fitness_figure(
             ax.plot(s["epoch"], s["best"], color=colour, marker=marker, ms=3, label=f"{label} best")
             ax.plot(s["epoch"], s["median"], color=colour, ls="--", marker=marker, ms=3,
                     label=f"{label} median")  # fmt: skip
+        highest = max([float(np.nanmax(s["best"])) for s in stats[name].values()
+                       if np.isfinite(s["best"]).any()] + [1e-3])  # fmt: skip
+        ax.set_ylim(-0.03 * highest, 1.08 * highest)  # fitness >= 0; a flat 0 sits at the foot
         ax.set_title(name, fontsize=9)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=7)

@@ -268,7 +268,9 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
             grid = champ.experiment.model.agent(agent).e_grid
             pats = state_patterns(res.trace, res.pairs, agent, kind)
             title = f"{agent}, {task.upper()}: by {KINDS[kind]}"
-            acts.append(h.figure(heatmap_figure(pats, grid, title), f"activation of {agent}"))
+            acts.append(
+                h.figure(heatmap_figure(pats, grid, title), f"activation of {agent}, {task}")
+            )
         correct = np.asarray(res.trial_correct, bool)
         trials.append(f"<h3>{task.upper()} rewards</h3>")
         trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
@@ -298,6 +300,10 @@ def build_report(
     run_dir: str | Path, *, lifetimes: int = 10, seed: int = 0, backend: str = "auto"
 ) -> tuple[str, list[str]]:
     """The report's HTML text and the notes on what is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        raise ValueError("hcce report draws with matplotlib: pip install 'hcce[plot]'")
     r = _Run(Path(run_dir))
     from hcce.viz.fitness import read_fitness
 
