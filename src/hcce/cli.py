@@ -35,6 +35,7 @@ BENCHMARKS = {
     "network": "hcce.bench.network",
     "world": "hcce.bench.world",
     "coevo": "hcce.coevo.bench",
+    "parallel": "hcce.bench.parallel",
 }
 
 
@@ -135,6 +136,7 @@ def run(
     backend: str = typer.Option("local", help="evaluation backend: local or ray"),
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
     workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
+    gpus_per_worker: float = typer.Option(0.0, min=0.0, help="ray: GPUs per actor (GPU nodes)"),
 ) -> None:
     """Evolve an experiment, checkpointing every epoch; the champion is chosen at the end."""
     from hcce.experiments.runner import resolve_experiment, run_experiment
@@ -153,6 +155,7 @@ def run(
             evaluation=backend,
             address=address,
             workers=workers,
+            gpus_per_worker=gpus_per_worker,
             sources=_sources(source),
             resume=resume,
             on_epoch=progress.callback(),
@@ -168,6 +171,7 @@ def resume(
     backend: str = typer.Option("local", help="evaluation backend: local or ray"),
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
     workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
+    gpus_per_worker: float = typer.Option(0.0, min=0.0, help="ray: GPUs per actor (GPU nodes)"),
 ) -> None:
     """Continue a killed run from its last complete epoch."""
     from hcce import store
@@ -183,6 +187,7 @@ def resume(
         champion = run_experiment(
             config, run_dir, seed=rundir.seed, epochs=epochs, resume=True,
             evaluation=backend, address=address, workers=workers,
+            gpus_per_worker=gpus_per_worker,
             on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),
         )  # fmt: skip
     console.print(f"run finished: {run_dir} (champion {champion})")

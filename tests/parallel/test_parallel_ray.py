@@ -117,3 +117,15 @@ def test_too_many_workers(cluster, experiment) -> None:
         parallel.make_backend(
             "ray", resolve_experiment(experiment), "jax", workers=3, cpus_per_worker=2
         )
+
+
+def test_bench_quick_runs_on_the_cluster(cluster) -> None:
+    from rich.console import Console
+
+    from hcce.bench import parallel as bench
+
+    console = Console(record=True, width=120)
+    result = bench.run(quick=True, console=console)
+    assert set(result["seconds"]) >= {"local", "ray, 1 worker", "ray, 2 workers"}
+    assert all(result["identical"].values())
+    assert "overhead" in console.export_text()

@@ -107,6 +107,7 @@ def run_experiment(
     evaluation: str = "local",
     address: str | None = None,
     workers: int | None = None,
+    gpus_per_worker: float = 0.0,
     sources: Mapping[str, str | Path] | None = None,
     resume: bool = False,
     on_epoch: OnEpoch | None = None,
@@ -115,8 +116,9 @@ def run_experiment(
     """Run (or resume) an experiment into ``out``; returns the champion file.
 
     ``brain``: the brain step (auto, jax, native); ``evaluation``: where assemblies are
-    evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``/``workers`` for
-    ``ray``). The backend starts (and is checked) before anything is written."""
+    evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``, ``workers`` and
+    ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
+    is written."""
     exp = resolve_experiment(name_or_path)
     out = Path(out)
     setup = prepare(exp, resolve_sources(exp, out, sources or {}), brain)
@@ -126,7 +128,12 @@ def run_experiment(
     start = time.perf_counter()
     with (
         parallel.make_backend(
-            evaluation, exp, setup.backend, address=address, workers=workers
+            evaluation,
+            exp,
+            setup.backend,
+            address=address,
+            workers=workers,
+            gpus_per_worker=gpus_per_worker,
         ) as evaluate,
         store.RunDir.create(
             out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,

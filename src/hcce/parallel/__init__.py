@@ -44,17 +44,20 @@ def make_backend(
     address: str | None = None,
     workers: int | None = None,
     cpus_per_worker: int | None = None,
+    gpus_per_worker: float = 0.0,
 ) -> LocalBackend | RayBackend:
     """The evaluation backend ``name`` for ``experiment`` with brain step ``brain``.
 
     ``address`` and ``workers`` are for ``ray`` only: no address starts a local Ray cluster
     on this machine, ``"auto"`` or ``HOST:PORT`` joins a running one; ``workers`` actors
-    (default: one per CPU of the cluster). Bad input raises :class:`BackendError`.
+    (default: one per CPU of the cluster) of ``cpus_per_worker`` CPUs (default: the cluster's
+    CPUs shared out) and ``gpus_per_worker`` GPUs (Ray hides the GPUs from an actor that asks
+    for none). Bad input raises :class:`BackendError`.
     """
     lifetimes = experiment.evaluation.lifetimes if lifetimes is None else lifetimes
     if name == "local":
-        if address is not None or workers is not None:
-            raise BackendError("--address and --workers need --backend ray")
+        if address is not None or workers is not None or gpus_per_worker:
+            raise BackendError("--address, --workers and --gpus-per-worker need --backend ray")
         from .local import LocalBackend
 
         return LocalBackend(experiment, brain, lifetimes)
@@ -68,6 +71,7 @@ def make_backend(
             address=address,
             workers=workers,
             cpus_per_worker=cpus_per_worker,
+            gpus_per_worker=gpus_per_worker,
         )
     raise BackendError(f"unknown evaluation backend {name!r}; choose one of: {', '.join(BACKENDS)}")
 
