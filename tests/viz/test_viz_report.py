@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -150,6 +151,13 @@ def test_older_formats_are_named(runs: Path, tmp_path: Path) -> None:
     assert any("run format version 0, this hcce reads version 1" in n for n in notes)
     assert any(n.startswith("champion:") for n in notes)
     assert 'data-species="top"' in text and text.count('<img class="figure"') == 2
+    with sqlite3.connect(path / "metrics.sqlite") as db:
+        db.execute("UPDATE info SET value = '0' WHERE key = 'schema_version'")
+    db.close()
+    notes.clear()
+    text = write_report(path, tmp_path / "r.html", on_note=notes.append).read_text()
+    assert any("metrics schema version '0', expected 1" in n for n in notes)
+    assert "the metrics database could not be read" in text and 'data-species="top"' in text
 
 
 def test_cli_inspect_of_a_redesign_shows_where_species_came_from(runs: Path) -> None:

@@ -197,7 +197,9 @@ def _tree_order(r: _Run) -> list[str] | None:
 def _evolution(r: _Run, stats: dict) -> str:
     from hcce.viz.fitness import fitness_figure, measures_figure, read_measures
 
-    if r.metrics is None or not stats:
+    if r.metrics is None:
+        return h.note("the metrics database could not be read (see the notes above)")
+    if not stats:
         return h.note("no fitness logged yet (no epoch finished)")
     out = h.figure(fitness_figure(stats, _tree_order(r)), "fitness per species per epoch")
     if all(set(per) == {""} for per in stats.values()):
