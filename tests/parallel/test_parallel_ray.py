@@ -66,6 +66,22 @@ def test_ray_matches_local(cluster, experiment, local_run, tmp_path, workers) ->
     assert store.RunDir.open(local_run).info["backend"]["evaluation"] == "local"
 
 
+class StallOnFirstWait:
+    """The first wait for results comes back empty, as if every chunk were late."""
+
+    def __init__(self) -> None:
+        self.stalled = False
+
+    def __getattr__(self, name):
+        return getattr(ray, name)
+
+    def wait(self, refs, **kwargs):
+        if not self.stalled:
+            self.stalled = True
+            return [], list(refs)
+        return ray.wait(refs, **kwargs)
+
+
 class KillOnFirstWait:
     """Stands in for the ``ray`` module inside the backend: kills one actor the first time
     the backend waits for results, i.e. with that actor's chunks in flight."""
@@ -83,11 +99,13 @@ class KillOnFirstWait:
         return ray.wait(*args, **kwargs)
 
 
-def test_killed_actor_epoch_completes(cluster, experiment) -> None:
+def test_killed_actor_and_straggler_epochs_complete(cluster, experiment) -> None:
+    """Epoch 1: an actor is killed mid-epoch; epoch 2: every chunk looks late and is sent
+    to a second actor. Both complete, with the local backend's numbers."""
     exp = resolve_experiment(experiment)
     setup = prepare(exp, {}, "jax")
     local = coevo.init(setup.engine, seed=3)
-    local, _ = coevo.run(setup.engine, local, setup.evaluator, n_epochs=2)
+    local, _ = coevo.run(setup.engine, local, setup.evaluator, n_epochs=3)
     with parallel.make_backend("ray", exp, "jax", workers=2) as backend:
         state = coevo.init(setup.engine, seed=3)
         state, _ = coevo.epoch(setup.engine, state, backend)  # warm: both actors compiled
@@ -95,6 +113,11 @@ def test_killed_actor_epoch_completes(cluster, experiment) -> None:
         state, _ = coevo.epoch(setup.engine, state, backend)
         assert backend._ray.killed
         assert backend.replaced >= 1
+        backend.straggler_min_s, backend.straggler_factor = 0.0, 0.0  # every chunk is late
+        backend._ray = StallOnFirstWait()
+        state, _ = coevo.epoch(setup.engine, state, backend)
+        assert backend.resubmitted >= 1
+        backend._ray = ray
         champion = coevo.select_champion(setup.engine, state, backend)
     for name in setup.engine.names:
         np.testing.assert_array_equal(state.populations[name], local.populations[name])

@@ -17,7 +17,8 @@ chunk has the one compiled shape):
   fresh actor from the same shipped experiment; its chunks go back to the queue, first in
   line, for whichever actor is free (up to ``max_attempts`` failures per chunk);
 * a straggler: a chunk running longer than ``straggler_factor`` times the median chunk time
-  (at least ``straggler_min_s``) is submitted again to an idle actor; the first result wins.
+  (at least ``straggler_min_s``) is submitted again to the least-loaded other actor with room;
+  the first result wins, the other copy is cancelled or ignored.
 """
 
 from __future__ import annotations
@@ -95,6 +96,7 @@ class RayBackend:
         self.straggler_factor, self.straggler_min_s = straggler_factor, straggler_min_s
         self._times: list[float] = []
         self.replaced = 0  # actors replaced after dying
+        self.resubmitted = 0  # straggling chunks sent to a second actor
         self._started = self._connect(address, workers, cpus_per_worker)
         self.address = address or "local"
         total = int(ray.cluster_resources().get("CPU", 0))
@@ -251,17 +253,19 @@ class RayBackend:
         return results
 
     def _resubmit_stragglers(self, inflight, copies, load, results, submit) -> None:
-        if len(self._times) < 2 or 0 not in load:
+        """Late chunks (no copy elsewhere yet) to the least-loaded other actor with room."""
+        if len(self._times) < 2:
             return
         limit = max(self.straggler_min_s, self.straggler_factor * statistics.median(self._times))
         now = time.perf_counter()
         for task in list(inflight.values()):
-            idle = [s for s in range(self.workers) if load[s] == 0 and s != task.slot]
-            if not idle:
-                return
             late = now - task.started > limit
-            if late and results[task.index] is None and copies[task.index] == 1:
-                submit(task.index, idle[0])
+            if not late or results[task.index] is not None or copies[task.index] != 1:
+                continue
+            others = [s for s in range(self.workers) if s != task.slot and load[s] < self.depth]
+            if others:
+                submit(task.index, min(others, key=load.__getitem__))
+                self.resubmitted += 1
 
     def _replace(self, slot: int, generation: int) -> None:
         """A fresh actor in ``slot`` (once per death: its other chunks fail the same way)."""
