@@ -6,11 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hcce.experiments.summary import Node
 from hcce.neural.geometry import grid_positions
 from hcce.neural.spec import AgentSpec, LinkSpec, NetworkSpec, SensorSpec
 from hcce.viz.activity import heatmap_figure, state_patterns, to_grid
 from hcce.viz.fitness import fitness_figure, measures_figure
 from hcce.viz.html import page, png_data_uri
+from hcce.viz.species import layout, species_tree_figure
 from hcce.viz.structure import network_structure, structure_figure
 from hcce.world.protocol import DELAY, LEFT, NO_CHOICE, RESPONSE, REWARD, RIGHT, SAMPLE
 
@@ -141,3 +143,24 @@ def test_png_and_page_are_self_contained() -> None:
     assert uri.startswith("data:image/png;base64,iVBOR")
     text = page("t <x>", "<p>body</p>")
     assert "<title>t &lt;x&gt;</title>" in text and "http" not in text
+
+
+def test_species_tree_figure_places_every_species() -> None:
+    leaf = lambda name, origin="new": Node(name, "ps", 4, origin, ())  # noqa: E731
+    g = Node(
+        "G",
+        "cg",
+        1,
+        "frozen (one) from s1",
+        (leaf("A", "frozen (one) from s1"), leaf("d->A", "frozen (one) from s1")),
+    )
+    top = Node("top", "cg", 5, "new", (g, leaf("SC", "seeded from s1"), leaf("B")))
+    pos = layout(top)
+    assert pos == {"A": (0.0, 2), "d->A": (1.0, 2), "G": (0.5, 1), "SC": (2.0, 1),
+                   "B": (3.0, 1), "top": (1.75, 0)}  # fmt: skip
+    fig = species_tree_figure(top, {"G": 1, "SC": 3})
+    boxes = {t.get_gid(): t for t in fig.axes[0].texts if (t.get_gid() or "").startswith("sp")}
+    assert set(boxes) == {f"species:{n}" for n in pos}
+    colour = lambda n: boxes[f"species:{n}"].get_bbox_patch().get_facecolor()  # noqa: E731
+    assert colour("A") == colour("G") != colour("SC") != colour("B")
+    assert sorted(t.get_text() for t in fig.axes[0].texts if not t.get_gid()) == ["1", "3"]

@@ -21,8 +21,9 @@ from hcce.cli import app
 from hcce.experiments.runner import run_experiment
 from hcce.viz.report import write_report
 
-# fitness + measures, 3 agent planes, 3 heat maps per task (A wm, SC choice, B reward), 2 trials
-N_FIGURES = 1 + 1 + 3 + 2 * 3 + 2
+# species tree, fitness, measures, 3 agent planes, 3 heat maps per task (A wm, SC choice,
+# B reward), 2 trial figures
+N_FIGURES = 1 + 1 + 1 + 3 + 2 * 3 + 2
 WHITE_GIF = "R0lGODlhAQABAIAAAP///wAAACH5BAEAAAAALAAAAAABAAEAAAICRAEAOw=="  # one white pixel
 
 
@@ -137,7 +138,7 @@ def test_missing_champion_still_shows_evolution(runs: Path, tmp_path: Path) -> N
     notes: list[str] = []
     text = write_report(path, tmp_path / "r.html", on_note=notes.append).read_text()
     assert any(n.startswith("champion:") and "no champion yet" in n for n in notes)
-    assert text.count('<img class="figure"') == 2  # fitness and measures
+    assert text.count('<img class="figure"') == 3  # species tree, fitness and measures
 
 
 def test_older_formats_are_named(runs: Path, tmp_path: Path) -> None:
@@ -150,7 +151,7 @@ def test_older_formats_are_named(runs: Path, tmp_path: Path) -> None:
     text = write_report(path, tmp_path / "r.html", on_note=notes.append).read_text()
     assert any("run format version 0, this hcce reads version 1" in n for n in notes)
     assert any(n.startswith("champion:") for n in notes)
-    assert 'data-species="top"' in text and text.count('<img class="figure"') == 2
+    assert 'data-species="top"' in text and text.count('<img class="figure"') == 3
     with sqlite3.connect(path / "metrics.sqlite") as db:
         db.execute("UPDATE info SET value = '0' WHERE key = 'schema_version'")
     db.close()

@@ -139,14 +139,9 @@ def _facts(r: _Run) -> str:
     return out
 
 
-def _origin_class(origin: str) -> str:
-    if origin.startswith("frozen"):
-        return "frozen"
-    return "seeded" if origin.startswith("seed") else "new"
-
-
 def _tree(r: _Run, stats: dict) -> str:
     from hcce.experiments.summary import species_tree
+    from hcce.viz.species import origin_class, species_tree_figure
 
     if r.exp is None:
         return h.note("the experiment could not be read, so there is no species tree")
@@ -166,13 +161,17 @@ def _tree(r: _Run, stats: dict) -> str:
         return (
             f'<li data-species="{h.esc(n.name)}"><b>{h.esc(n.name)}</b> '
             f'<span class="kind">{kind}, {n.size} individuals</span> '
-            f'<span class="badge {_origin_class(n.origin)}">{h.esc(n.origin)}</span>'
+            f'<span class="badge {origin_class(n.origin)}">{h.esc(n.origin)}</span>'
             f"{h.esc(ids_text)}" + (f"<ul>{kids}</ul>" if kids else "") + "</li>"
         )
 
     root = species_tree(r.exp)
+    counts = {name: k for name in stats if (k := used(name)) is not None}
     return (
-        '<ul class="tree">' + node(root, None) + "</ul>"
+        h.figure(species_tree_figure(root, counts), "species tree")
+        + '<ul class="tree">'
+        + node(root, None)
+        + "</ul>"
         "<p class=kind>IDs used: distinct IDs of the species that its parent CG's population "
         "holds at the last logged epoch.</p>"
     )
