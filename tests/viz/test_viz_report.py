@@ -176,3 +176,22 @@ def test_cli_refuses_what_is_no_run(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "not an hcce run directory (no run.json)" in result.output
     assert "Traceback" not in result.output
+
+
+def test_demo_ends_with_the_report_of_its_redesign_run(
+    runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`hcce demo` (its three runs stood in for by the tiny redesign) writes and names it."""
+    import hcce.experiments.demo as demo_module
+
+    redesign = _copy(runs, "v2", tmp_path)
+
+    def stand_in(out: Path, on_epoch=None, say=print) -> dict[str, Path]:
+        out.mkdir(parents=True, exist_ok=True)
+        return {"demo-redesign": redesign / "champion.npz"}
+
+    monkeypatch.setattr(demo_module, "demo", stand_in)
+    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    assert f"report: {redesign / 'report.html'}" in result.output.replace("\n", "")
+    assert 'data-species="H"' in (redesign / "report.html").read_text()
