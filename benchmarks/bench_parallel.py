@@ -1,6 +1,8 @@
 """Thin script: seconds per demo-size epoch on local vs. ray (1 and 2 workers), Ray's overhead.
 
-Usage: ``python benchmarks/bench_parallel.py [--quick]`` (the same as ``hcce bench parallel``).
+Usage: ``python benchmarks/bench_parallel.py [--quick] [EXPERIMENT]`` (the same as
+``hcce bench parallel``; EXPERIMENT, e.g. ``motor`` for a paper-scale epoch, default
+``demo-motor``).
 """
 
 from __future__ import annotations
@@ -13,4 +15,5 @@ if __name__ == "__main__":
     configure_host_devices(2)
     from hcce.bench.parallel import run
 
-    run(quick="--quick" in sys.argv[1:])
+    names = [a for a in sys.argv[1:] if not a.startswith("--")]
+    run(quick="--quick" in sys.argv[1:], experiment=names[0] if names else None)

@@ -60,8 +60,12 @@ def _epoch_seconds(setup, evaluate, repeats: int) -> tuple[float, dict]:
     return best, log
 
 
-def measure(quick: bool = False, brain: str | None = None, repeats: int = 2) -> dict:
-    """Seconds per epoch per backend, and whether their epoch logs agree bit for bit."""
+def measure(
+    quick: bool = False, brain: str | None = None, repeats: int = 2, experiment: str | None = None
+) -> dict:
+    """Seconds per epoch per backend, and whether their epoch logs agree bit for bit.
+    ``experiment``: a shipped name or file without source runs (default ``demo-motor``;
+    ``motor`` is the paper-scale stage 0: 740 evaluations, 2400 steps)."""
     import logging
 
     import ray
@@ -70,7 +74,7 @@ def measure(quick: bool = False, brain: str | None = None, repeats: int = 2) -> 
     from hcce.experiments.runner import prepare, resolve_experiment
     from hcce.experiments.spec import experiment_from_text
 
-    exp = experiment_from_text(QUICK) if quick else resolve_experiment("demo-motor")
+    exp = experiment_from_text(QUICK) if quick else resolve_experiment(experiment or "demo-motor")
     setup = prepare(exp, {}, brain)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     cpus = max(2, cpus or 1)
@@ -98,25 +102,32 @@ def measure(quick: bool = False, brain: str | None = None, repeats: int = 2) -> 
         if own:
             ray.shutdown()
     same = {name: _same(log, logs["local"]) for name, log in logs.items()}
-    return {"seconds": seconds, "identical": same, "brain": setup.backend, "cpus": cpus}
+    return {
+        "seconds": seconds,
+        "identical": same,
+        "brain": setup.backend,
+        "cpus": cpus,
+        "experiment": exp.name,
+    }
 
 
 def _same(a: dict, b: dict) -> bool:
     return a["best_measures"] == b["best_measures"] and a["species"] == b["species"]
 
 
-def run(quick: bool = False, console: Console | None = None) -> dict:
+def run(quick: bool = False, console: Console | None = None, experiment: str | None = None) -> dict:
     """Print seconds per epoch on local and ray (1 and 2 workers) and Ray's overhead."""
     import warnings
 
     console = console or Console()
     with warnings.catch_warnings():  # JAX warns when Ray forks its daemons (they exec at once)
         warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
-        result = measure(quick=quick)
+        result = measure(quick=quick, experiment=experiment)
     sec = result["seconds"]
     local = sec["local"]
-    what = "quick experiment" if quick else "demo-motor"
-    table = Table(title=f"one {what} epoch, {result['brain']} brain, {result['cpus']} CPUs")
+    table = Table(
+        title=f"one {result['experiment']} epoch, {result['brain']} brain, {result['cpus']} CPUs"
+    )
     for col in ("backend", "s / epoch", "overhead s", "overhead", "bit-identical"):
         table.add_column(col, justify="left" if col == "backend" else "right")
     for name, t in sec.items():

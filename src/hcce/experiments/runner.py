@@ -130,7 +130,7 @@ def run_experiment(
         parallel.make_backend(
             evaluation,
             exp,
-            setup.backend,
+            brain or exp.evaluation.backend,  # "auto" is resolved where evaluation runs
             address=address,
             workers=workers,
             gpus_per_worker=gpus_per_worker,

@@ -46,7 +46,8 @@ def make_backend(
     cpus_per_worker: int | None = None,
     gpus_per_worker: float = 0.0,
 ) -> LocalBackend | RayBackend:
-    """The evaluation backend ``name`` for ``experiment`` with brain step ``brain``.
+    """The evaluation backend ``name`` for ``experiment`` with brain step ``brain`` (``auto``,
+    ``jax``, ``native``; ``auto`` is resolved where the evaluator runs: on each Ray worker).
 
     ``address`` and ``workers`` are for ``ray`` only: no address starts a local Ray cluster
     on this machine, ``"auto"`` or ``HOST:PORT`` joins a running one; ``workers`` actors

@@ -6,6 +6,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from hcce.brain.backend import resolve_backend
 from hcce.experiments.evaluator import Evaluator
 from hcce.experiments.spec import Experiment
 
@@ -17,8 +18,8 @@ class LocalBackend:
     name = "local"
 
     def __init__(self, experiment: Experiment, brain: str, lifetimes: int) -> None:
-        self.evaluator = Evaluator(experiment, brain, lifetimes=lifetimes)
-        self.brain = brain
+        self.brain = resolve_backend(brain)
+        self.evaluator = Evaluator(experiment, self.brain, lifetimes=lifetimes)
 
     def __call__(self, batch: Mapping[str, np.ndarray], key) -> dict:
         return self.evaluator(batch, key)
