@@ -129,7 +129,8 @@ class RayBackend:
     # -- start-up -------------------------------------------------------------------------
 
     def _connect(self, address: str | None, workers: int | None, cpus: int | None) -> bool:
-        """Join or start a cluster; True if this backend started it (and shuts it down)."""
+        """Join or start a cluster; True if this backend started it (and shuts it down).
+        A process already connected (its own ``ray.init``) is used as it is."""
         import logging
 
         ray = self._ray
