@@ -1,4 +1,5 @@
-"""Tiny two-stage experiments (small model, short lifetimes) for the experiment tests."""
+"""Tiny two-stage experiments (small model, short lifetimes), shared by the tests of
+experiments, parallel backends and the report (importable from every test directory)."""
 
 from __future__ import annotations
 
@@ -29,11 +30,19 @@ i_grid = [1, 1]
 e_grid = [2, 2]
 i_grid = [1, 1]
 """
-COMMON = """
+
+
+def stage_texts(
+    prefix: str = "s", trials: int = 1, pattern_measures: bool = False
+) -> tuple[str, str]:
+    """Stage 1 (``{prefix}1``) and a redesign on top of it (``{prefix}2``): G frozen from
+    stage 1's champion, SC seeded from its population, H new. ``pattern_measures`` also
+    switches on E_wm (agent A) and E_c (agent SC)."""
+    common = f"""
 [world]
 pair_steps = 40
 cue_steps = 5
-trials = 1
+trials = {trials}
 [evaluation]
 chunk_size = 8
 backend = "jax"
@@ -42,15 +51,17 @@ champion_lifetimes = 2
 [ps]
 size = 4
 """
-
-STAGE_1 = f"""
+    wm = '[measures]\nwm = "A"' if pattern_measures else ""
+    wm_c = 'wm = "A"\nchoice = "SC"' if pattern_measures else ""
+    stage_1 = f"""
 format_version = 1
-name = "s1"
+name = "{prefix}1"
 epochs = 2
 {MODEL_1}
-{COMMON}
+{common}
 [tasks]
 ss = "ss"
+{wm}
 [species.G]
 members = ["A", "distance->A", "light->A"]
 size = 4
@@ -59,22 +70,22 @@ members = ["G", "SC", "A->SC"]
 size = 5
 fitness = {{ ss = "E_tr" }}
 """
-
-STAGE_2 = f"""
+    stage_2 = f"""
 format_version = 1
-name = "s2"
+name = "{prefix}2"
 epochs = 2
 {MODEL_2}
-{COMMON}
+{common}
 [tasks]
 os = "os"
 ss = "ss"
 [measures]
+{wm_c}
 reward = "B"
 [species.G]
 members = ["A", "distance->A", "light->A"]
 frozen = "one"
-from = "s1"
+from = "{prefix}1"
 [species.H]
 members = ["B", "reward->B", "B->SC"]
 size = 4
@@ -84,8 +95,12 @@ members = ["G", "H", "SC", "A->SC"]
 size = 5
 fitness = {{ os = "E_tr", ss = "E_tr" }}
 [species.SC]
-seed = {{ run = "s1" }}
+seed = {{ run = "{prefix}1" }}
 """
+    return stage_1, stage_2
+
+
+STAGE_1, STAGE_2 = stage_texts()
 
 
 def write(tmp: Path, name: str, text: str) -> Path:
