@@ -73,6 +73,11 @@ def test_hand_computed_fitness_no_coverage() -> None:
     assert f["A"] == approx([0.72, 0.12, 0.0])  # A2 is in no assembly
     assert f["B"] == approx([0.9 * 0.8, 0.0])  # B0 in every row; B1 in none
     assert f["C"] == approx([0.9 * 0.4, 0.08])  # C0: OS from top0, SS from top1
+    # The log carries each task's eq. (2) maxima beside eq. (1)'s product.
+    g1 = log["species"]["G1"]
+    assert g1["best"] == approx(0.72)
+    assert g1["tasks"]["OS"]["best"] == approx(0.9) and g1["tasks"]["SS"]["best"] == approx(0.8)
+    assert log["species"]["A"]["tasks"]["OS"]["median"] == approx(0.3)  # A: 0.9, 0.3, 0
     # 4 top rows, 3 distinct assemblies, each evaluated once.
     assert sorted(ev.calls) == sorted(set(ev.calls)) and len(ev.calls) == 3
     assert log["n_assemblies"] == 4 and log["n_evaluations"] == 3 and log["n_coverage"] == 0

@@ -122,20 +122,32 @@ def _diversity(pop: np.ndarray, is_ps: bool) -> float:
     return float(np.mean(1 + np.count_nonzero(s[1:] != s[:-1], axis=0)))
 
 
-def species_stats(h: Hierarchy, pops: Sequence[np.ndarray], fitness: Sequence[np.ndarray]) -> dict:
-    """Per species: best/mean/median fitness, diversity, distinct IDs the level above uses."""
+def _summary(f: np.ndarray) -> dict[str, float]:
+    return {"best": float(np.max(f)), "mean": float(np.mean(f)), "median": float(np.median(f))}
+
+
+def species_stats(
+    h: Hierarchy,
+    pops: Sequence[np.ndarray],
+    fitness: Sequence[np.ndarray],
+    per_task: Sequence[np.ndarray] | None = None,
+) -> dict:
+    """Per species: best/mean/median fitness (eq. 1), diversity, distinct IDs the level above
+    uses; with ``per_task``, also best/mean/median of each task's ``f_{s,t}`` (eq. 2)."""
     out = {}
     for s, spec in enumerate(h.specs):
-        f = fitness[s]
         p = h.parent[s]
         used = None if p < 0 else int(np.unique(pops[p][:, h.parent_col[s]]).size)
         out[spec.name] = {
-            "best": float(np.max(f)),
-            "mean": float(np.mean(f)),
-            "median": float(np.median(f)),
+            **_summary(fitness[s]),
             "diversity": _diversity(pops[s], spec.kind == "ps"),
             "used_ids": used,
         }
+        if per_task is not None:
+            tasks = [task for task, _ in h.fitness[s]]
+            out[spec.name]["tasks"] = {
+                task: _summary(per_task[s][:, j]) for j, task in enumerate(tasks)
+            }
     return out
 
 
@@ -163,7 +175,8 @@ def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState
     measures = evaluate_batch(
         evaluate, assembly.batch(h, pops, asm.unique), keys.evaluation_key(seed, e), cfg.chunk_size
     )
-    fitness, secondary = assign(h, asm, measures)
+    per_task: list[np.ndarray] = []
+    fitness, secondary = assign(h, asm, measures, per_task)
 
     score, sec = top_scores(h, measures, asm.n_unique)
     row = int(ranking(score[asm.inverse], sec[asm.inverse])[0])
@@ -185,7 +198,7 @@ def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState
         "best_score": float(score[k]),
         "best_assembly": {n: int(i) for n, i in zip(h.names, asm.ids[row], strict=True)},
         "best_measures": {t: {m: float(v[k]) for m, v in ms.items()} for t, ms in measures.items()},
-        "species": species_stats(h, pops, fitness),
+        "species": species_stats(h, pops, fitness, per_task),
     }
     return new, log
 

@@ -25,18 +25,24 @@ from .hierarchy import Hierarchy, TaskProgram
 MeasureTable = Mapping[str, Mapping[str, np.ndarray]]
 
 
+def max_per_task(ids: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """eq. (2): ``f_{s,t} = max_k f^k_{s,t}`` per individual and task, ``[n, T]`` (0 for an
+    individual in no assembly), and which individuals were members."""
+    values = np.asarray(values, dtype=np.float64).reshape(len(ids), -1)
+    best = np.full((n, values.shape[1]), -np.inf)
+    np.maximum.at(best, np.asarray(ids, dtype=np.int64), values)
+    member = np.zeros(n, dtype=bool)
+    member[ids] = True
+    return np.where(member[:, None], best, 0.0), member
+
+
 def max_prod(ids: np.ndarray, values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """eq. (2) then eq. (1): ``ids [M]`` individuals, ``values [M, T]`` their ``f^k_{s,t}``.
 
     Returns ``(prod_t max_k values, member)`` over ``n`` individuals; a non-member gets 0.
     """
-    values = np.asarray(values, dtype=np.float64).reshape(len(ids), -1)
-    best = np.full((n, values.shape[1]), -np.inf)
-    np.maximum.at(best, np.asarray(ids, dtype=np.int64), values)  # eq. (2)
-    member = np.zeros(n, dtype=bool)
-    member[ids] = True
-    f = np.where(member, np.prod(np.where(member[:, None], best, 0.0), axis=1), 0.0)  # eq. (1)
-    return f, member
+    per_task, member = max_per_task(ids, values, n)
+    return np.where(member, np.prod(per_task, axis=1), 0.0), member  # eq. (1)
 
 
 def program_values(
@@ -65,9 +71,10 @@ def program_values(
 
 
 def assign(
-    h: Hierarchy, asm: Assemblies, measures: MeasureTable
+    h: Hierarchy, asm: Assemblies, measures: MeasureTable, per_task: list | None = None
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Per species (preorder): fitness ``[N_s]`` and secondary scores ``[N_s, C_s]``."""
+    """Per species (preorder): fitness ``[N_s]`` and secondary scores ``[N_s, C_s]``; with a
+    ``per_task`` list, also appends each species' ``f_{s,t}`` ``[N_s, T]`` (eq. 2) to it."""
     cache: dict = {}
     K = asm.n_unique
     fitness, secondary = [], []
@@ -75,7 +82,12 @@ def assign(
         rows = np.flatnonzero(h.in_subtree[asm.root, s])
         ids, k = asm.ids[rows, s], asm.inverse[rows]
         n = int(h.sizes[s])
-        f, member = max_prod(ids, program_values(h.fitness[s], measures, K, spec.name, cache)[k], n)
+        tasks, member = max_per_task(
+            ids, program_values(h.fitness[s], measures, K, spec.name, cache)[k], n
+        )
+        f = np.where(member, np.prod(tasks, axis=1), 0.0)  # eq. (1)
+        if per_task is not None:
+            per_task.append(tasks)
         sec = np.zeros((n, len(h.secondary[s])))
         for j, comp in enumerate(h.secondary[s]):
             vals = program_values(comp, measures, K, spec.name, cache)[k]

@@ -60,16 +60,18 @@ def load_state(
 
 def log_rows(log: Mapping) -> tuple[dict, dict, dict]:
     """An engine epoch log as :meth:`Metrics.append` arguments (species, measures, epoch)."""
-    species = {
-        name: {
+    species = {}
+    for name, st in log["species"].items():
+        overall = {
             "best": st["best"],
             "mean": st["mean"],
             "median": st["median"],
             "diversity": st["diversity"],
             "distinct_ids_used": st.get("used_ids"),
         }
-        for name, st in log["species"].items()
-    }
+        # Task "" is eq. (1)'s product; the engine's per-task f_{s,t} (eq. 2) go beside it.
+        tasks = {t: dict(v) for t, v in (st.get("tasks") or {}).items()}
+        species[name] = {"": overall, **tasks} if tasks else overall
     values = {
         "evaluations": log.get("n_evaluations"),
         "assemblies": log.get("n_assemblies"),
