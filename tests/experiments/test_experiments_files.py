@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from experiment_cases import STAGE_1, write
 
+from experiment_cases import STAGE_1, write
 from hcce.experiments.build import floored, secondary_for
 from hcce.experiments.runner import builtin_experiments, prepare, resolve_experiment
 from hcce.experiments.spec import ExperimentError, experiment_from_text
@@ -121,3 +121,25 @@ def test_evaluator_rows_do_not_depend_on_their_place(brain: str) -> None:
     b = evaluate({n: g[perm] for n, g in batch.items()}, key)
     for m, v in a["ss"].items():
         assert np.array_equal(v[perm], b["ss"][m]), m
+
+
+def test_new_members_of_a_seeded_cg_are_labelled_new() -> None:
+    from experiment_cases import STAGE_2
+
+    text = STAGE_2.replace(
+        'size = 4\nfitness = { os = "E_r', 'size = 4\nseed = { run = "s1" }\nfitness = { os = "E_r'
+    )
+    exp = experiment_from_text(text, "s2.toml")
+    present = {"s1": ["top", "G", "A", "distance->A", "light->A", "SC", "A->SC"]}
+
+    def labels(node, out):
+        out[node.name] = node.origin
+        for child in node.children:
+            labels(child, out)
+        return out
+
+    declared = labels(species_tree(exp), {})
+    known = labels(species_tree(exp, present), {})
+    assert declared["H"] == declared["B"] == "seeded from s1"
+    assert known["B"] == "new (not in s1)" and known["SC"] == "seeded from s1"
+    assert known["A"] == "frozen (one) from s1"

@@ -121,10 +121,18 @@ def run_experiment(
     is written."""
     exp = resolve_experiment(name_or_path)
     out = Path(out)
-    setup = prepare(exp, resolve_sources(exp, out, sources or {}), brain)
+    loaded = resolve_sources(exp, out, sources or {})
+    setup = prepare(exp, loaded, brain)
+    # Which species each source run holds: tells a seeded CG's new members from seeded ones.
+    present = {name: sorted(src.populations) for name, src in loaded.items()}
     seed = exp.seed if seed is None else seed
     n_epochs = exp.epochs if epochs is None else epochs
-    meta = {"command": command, "epochs": n_epochs, "sources": sorted(source_runs(exp))}
+    meta = {
+        "command": command,
+        "epochs": n_epochs,
+        "sources": sorted(source_runs(exp)),
+        "source_species": present,
+    }
     start = time.perf_counter()
     with (
         parallel.make_backend(
@@ -147,7 +155,11 @@ def run_experiment(
             run,
             champion,
             model_to_dict(exp.model),
-            meta={"experiment_text": exp.text, "backend": evaluate.brain},
+            meta={
+                "experiment_text": exp.text,
+                "backend": evaluate.brain,
+                "source_species": present,
+            },
         )
         run.finish(
             {

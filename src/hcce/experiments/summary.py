@@ -3,6 +3,7 @@ the evaluation budget of one epoch."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from hcce.experiments.build import inherited_sources
@@ -18,7 +19,10 @@ class Node:
     children: tuple[Node, ...]
 
 
-def species_tree(exp: Experiment) -> Node:
+def species_tree(exp: Experiment, present: Mapping[str, Sequence[str]] | None = None) -> Node:
+    """The hierarchy from the top CG down. ``present`` (run -> species names its populations
+    hold, as recorded by the runner) tells the new members of a seeded CG from the seeded
+    ones; without it, every species under a seeded CG reads as seeded."""
     decls = {d.name: d for d in exp.species}
     origin = inherited_sources(decls)
     members = {m for d in exp.species for m in d.members}
@@ -29,6 +33,8 @@ def species_tree(exp: Experiment) -> Node:
         how = origin.get(name)
         if how is None:
             label = "new"
+        elif how[0] == "seed" and present is not None and name not in present.get(how[2], ()):
+            label = f"new (not in {how[2]})"
         elif how[0] == "seed":
             label = f"seeded from {how[2]}"
         else:

@@ -72,6 +72,6 @@ def inspect_tables(champion: Any) -> list[Any]:
         for child in node.children:
             walk(child, depth + 1)
 
-    walk(species_tree(exp), 0)
+    walk(species_tree(exp, (champion.record.get("meta") or {}).get("source_species")), 0)
     out.append(species)
     return out

@@ -165,7 +165,7 @@ def _tree(r: _Run, stats: dict) -> str:
             f"{h.esc(ids_text)}" + (f"<ul>{kids}</ul>" if kids else "") + "</li>"
         )
 
-    root = species_tree(r.exp)
+    root = species_tree(r.exp, (r.info.get("meta") or {}).get("source_species"))
     counts = {name: k for name in stats if (k := used(name)) is not None}
     return (
         h.figure(species_tree_figure(root, counts), "species tree")
@@ -189,7 +189,7 @@ def _tree_order(r: _Run) -> list[str] | None:
         for c in n.children:
             walk(c)
 
-    walk(species_tree(r.exp))
+    walk(species_tree(r.exp, (r.info.get("meta") or {}).get("source_species")))
     return out
 
 
