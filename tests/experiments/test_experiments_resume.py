@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from experiment_cases import STAGE_1, STAGE_2, write
 
+from experiment_cases import STAGE_1, STAGE_2, write
 from hcce import store
 
 HCCE = [sys.executable, "-m", "hcce.cli"]

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from experiment_cases import STAGE_1, STAGE_2, write
 from typer.testing import CliRunner
 
+from experiment_cases import STAGE_1, STAGE_2, write
 from hcce import store
 from hcce.cli import app
 from hcce.experiments import replay as rp

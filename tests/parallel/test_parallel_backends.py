@@ -11,7 +11,6 @@ from typer.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
 from experiment_cases import STAGE_1, write
-
 from hcce import coevo, parallel
 from hcce.cli import app
 from hcce.experiments.runner import prepare, resolve_experiment

@@ -13,7 +13,6 @@ ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip ins
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
 from experiment_cases import STAGE_1, write  # noqa: E402
-
 from hcce import coevo, parallel, store  # noqa: E402
 from hcce.experiments.runner import prepare, resolve_experiment, run_experiment  # noqa: E402
 
