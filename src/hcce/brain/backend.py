@@ -14,7 +14,7 @@ from typing import Any
 import jax
 
 from hcce.neural import native
-from hcce.neural.network import init_state, motor_command, motor_from_activity
+from hcce.neural.network import init_state, motor_from_motor_agent
 from hcce.neural.network import step as jax_step
 from hcce.neural.params import NetworkParams
 
@@ -28,8 +28,6 @@ class BrainOps:
     prepare: Callable[[NetworkParams], Any]
     init: Callable[[Any, NetworkParams], Any]
     step: Callable[..., Any]  # (prepared, state, sensors [B, n], lesion [B, A]) -> state
-    motor: Callable[..., jax.Array]  # (prepared, state, lesion) -> [B, 2]
-    excitatory: Callable[[Any, Any, str], jax.Array]  # (prepared, state, agent) -> [B, n_E]
     # (prepared, state, agents) -> {agent: [B, n_E]}, in one go (one transpose on native)
     excitatory_many: Callable[[Any, Any, tuple[str, ...]], dict]
 
@@ -38,8 +36,6 @@ JAX_OPS = BrainOps(
     prepare=lambda params: params,
     init=lambda prepared, params: init_state(params),
     step=lambda p, s, x, lesion: jax_step(p, s, x, lesion),
-    motor=motor_command,
-    excitatory=lambda p, s, agent: s.activations[agent][0],
     excitatory_many=lambda p, s, agents: {a: s.activations[a][0] for a in agents},
 )
 
@@ -47,8 +43,6 @@ NATIVE_OPS = BrainOps(
     prepare=native.native_params,
     init=native.native_init,
     step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion),
-    motor=native.native_motor,
-    excitatory=native.native_outputs,
     excitatory_many=native.native_outputs_many,
 )
 
@@ -58,8 +52,7 @@ def read_out(ops: BrainOps, prepared: Any, state: Any, lesion, record: tuple[str
     state once: the motor agent's outputs are 0 where it is silenced (DESIGN §6)."""
     spec = prepared.spec
     acts = ops.excitatory_many(prepared, state, tuple(dict.fromkeys((spec.motor, *record))))
-    index = [a.name for a in spec.agents].index(spec.motor)
-    action = motor_from_activity(spec, acts[spec.motor] * (1 - lesion[:, index, None]))
+    action = motor_from_motor_agent(spec, acts[spec.motor], lesion)
     return action, {name: acts[name] for name in record}
 
 

@@ -158,14 +158,18 @@ def motor_from_activity(spec: NetworkSpec, a_e: jax.Array) -> jax.Array:
     return v_max * (2 * a_e @ jnp.asarray(groups[:, 2], a_e.dtype).T - 1)
 
 
-def motor_command(params: NetworkParams, state: NetworkState, lesion=None) -> jax.Array:
-    """Wheel speeds ``[B, 2]`` from the motor agent's E outputs (0 where it is silenced)."""
-    spec = params.spec
-    index = [a.name for a in spec.agents].index(spec.motor)
-    a_e = state.activations[spec.motor][0]
+def motor_from_motor_agent(spec: NetworkSpec, a_e: jax.Array, lesion=None) -> jax.Array:
+    """Wheel speeds from the motor agent's E activations, its outputs 0 where it is silenced
+    (the one place every brain path reads its motors through)."""
     if lesion is not None:
+        index = [a.name for a in spec.agents].index(spec.motor)
         a_e = a_e * (1 - lesion[..., index, None])
     return motor_from_activity(spec, a_e)
+
+
+def motor_command(params: NetworkParams, state: NetworkState, lesion=None) -> jax.Array:
+    """Wheel speeds ``[B, 2]`` from the motor agent's E outputs (0 where it is silenced)."""
+    return motor_from_motor_agent(params.spec, state.activations[params.spec.motor][0], lesion)
 
 
 def simulate(

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hcce.neural.native.build import TARGET, lanes, load
-from hcce.neural.network import NetworkState, init_state, motor_from_activity
+from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
 from hcce.neural.params import NetworkParams
 from hcce.neural.spec import NetworkSpec
 
@@ -253,10 +253,7 @@ def native_outputs_many(
 def native_motor(nparams: NativeParams, nstate: NativeState, lesion=None) -> jax.Array:
     """Wheel speeds ``[B, 2]``, as :func:`hcce.neural.network.motor_command`."""
     spec = nparams.spec
-    a_e = native_outputs(nparams, nstate, spec.motor)
-    if lesion is not None:
-        a_e = a_e * (1 - lesion[..., [a.name for a in spec.agents].index(spec.motor), None])
-    return motor_from_activity(spec, a_e)
+    return motor_from_motor_agent(spec, native_outputs(nparams, nstate, spec.motor), lesion)
 
 
 def native_simulate(
