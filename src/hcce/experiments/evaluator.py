@@ -15,6 +15,7 @@ content, so results do not depend on batch order or chunking.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -39,9 +40,16 @@ def measure_config(exp: Experiment) -> MeasureConfig:
 
 def make_reducer(exp: Experiment) -> Reducer:
     config = measure_config(exp)
-    n_neurons = {name: exp.model.agent(name).n_e for name in config.agents}
+    return _reducer(config, tuple((name, exp.model.agent(name).n_e) for name in config.agents))
+
+
+@functools.lru_cache(maxsize=64)
+def _reducer(config: MeasureConfig, n_neurons: tuple[tuple[str, int], ...]) -> Reducer:
+    # One Reducer object per (config, sizes): it is a static argument of the jitted rollout,
+    # so equal experiments (e.g. successive replays of one champion) reuse the compiled code.
+    sizes = dict(n_neurons)
     return Reducer(
-        init=lambda: init_accumulator(config, n_neurons),
+        init=lambda: init_accumulator(config, sizes),
         update=update,
         finalize=lambda acc: finalize(acc, config),
     )
