@@ -197,7 +197,9 @@ def resume(
 @friendly
 def replay(
     champion: str = typer.Argument(..., help="run directory, champion file or shipped name"),
-    task: str = typer.Option("ss", help="reward strategy: ss, os or any"),
+    task: str = typer.Option(
+        "ss", help="reward strategy: ss, os or any, or per pair, e.g. a reversal os:6,ss:6"
+    ),
     lifetimes: int = typer.Option(10, min=1, help="fresh lifetimes to run"),
     seed: int = typer.Option(0, help="seed of the replay lifetimes"),
     lesion: list[str] = typer.Option([], help="silence this agent (repeatable)"),
@@ -210,14 +212,17 @@ def replay(
     import numpy as np
 
     from hcce.experiments import replay as rp
+    from hcce.experiments.criteria import parse_task
 
     champ = rp.load(champion)
-    result = rp.replay(champ, task, lifetimes, seed, tuple(lesion), brain, trace=True)
+    schedule = parse_task(task)
+    result = rp.replay(champ, schedule, lifetimes, seed, tuple(lesion), brain, trace=True)
+    label = result.task if isinstance(schedule, str) else task  # os:6,ss:6, not os>os>...
     success = result.trial_correct.mean(0)
     later = result.trial_correct[:, 2:].all(1).mean() if result.trial_correct.shape[1] > 2 else None
     numbers = {
         "champion": champ.source,
-        "task": result.task,
+        "task": label,
         "lesion": list(lesion),
         "lifetimes": lifetimes,
         "trial_success": [float(x) for x in success],
@@ -233,7 +238,7 @@ def replay(
     if as_json:
         print(json.dumps(numbers))
         return
-    table = Table(title=f"{champ.source}: {result.task.upper()} rewards, {lifetimes} lifetimes")
+    table = Table(title=f"{champ.source}: {label.upper()} rewards, {lifetimes} lifetimes")
     table.add_column("lifetime")
     for t in range(result.trial_correct.shape[1]):
         table.add_column(f"trial {t + 1}", justify="center")
@@ -246,6 +251,55 @@ def replay(
     for path, what in ((trace, "trace"), (figure, "figure")):
         if path:
             console.print(f"  {what}: {path}")
+
+
+@app.command()
+@friendly
+def criteria(
+    champion: str = typer.Argument(..., help="run directory, champion file or shipped name"),
+    stage: str = typer.Option("auto", help="1, 2 or auto (2 if the model has a reward agent)"),
+    lifetimes: int = typer.Option(50, min=1, help="fresh lifetimes per check"),
+    seed: int = typer.Option(0, min=0, help="seed the checks' replay seeds derive from"),
+    control: str = typer.Option(None, help="a stage-1 champion: add its inborn-answer control"),
+    brain: str = typer.Option("auto", help="brain step: auto, jax or native (C++ kernel)"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    markdown: Path = typer.Option(None, help="also write the tables as Markdown to this file"),
+    strict: bool = typer.Option(False, help="exit 1 unless every criterion passes"),
+) -> None:
+    """Check a champion against issue 7's criteria (docs/criteria.md): success over fresh
+    lifetimes, working memory, controls, win-stay / lose-shift, reversals."""
+    from hcce.experiments import replay as rp
+    from hcce.experiments.criteria import criteria as check_criteria
+    from hcce.viz.criteria import markdown as to_markdown
+    from hcce.viz.criteria import tables
+
+    if stage not in ("1", "2", "auto"):
+        raise ValueError(f"--stage {stage!r}: choose 1, 2 or auto")
+    if markdown and not markdown.parent.is_dir():
+        raise ValueError(f"--markdown {markdown}: no such directory {markdown.parent}")
+    champ = rp.load(champion)
+    other = rp.load(control) if control else None
+    result = check_criteria(champ, stage, lifetimes, seed, other, brain)
+    if markdown:
+        markdown.write_text(to_markdown(result) + "\n")
+    if as_json:
+        print(json.dumps(result))
+    else:
+        console.print(f"[bold]{result['champion']}[/]: stage {result['stage']}, "
+                      f"{lifetimes} lifetimes per check, T = {result['trials']}")  # fmt: skip
+        for title, head, rows in tables(result):
+            table = Table(title=title)
+            for i, column in enumerate(head):  # wrap, never cut a name or a number
+                table.add_column(column, no_wrap=i == 0, overflow="fold")
+            for row in rows:
+                table.add_row(*row)
+            console.print(table)
+        console.print(f"criteria passed: {result['passed']}; controls as expected: "
+                      f"{result['controls_as_expected']}")  # fmt: skip
+        if markdown:
+            console.print(f"  markdown: {markdown}")
+    if strict and result["passed"] is not True:
+        raise typer.Exit(1)
 
 
 @app.command()
