@@ -30,17 +30,22 @@ pytestmark = pytest.mark.skipif(not OK, reason=f"native kernel unavailable: {WHY
 B = 21  # not a multiple of any lane width: the last group is padded
 
 
-def _setup(seed, radius=None, b=B):
+def _setup(seed, radius=None, b=B, vector=None):
     rng = np.random.default_rng(seed)
     radii = None if radius is None else np.full(b, radius)
     genomes = random_genomes(SMALL, b, rng, rule=np.arange(b) % 10, radius=radii)
     params = build_params(SMALL, genomes)
-    return rng, genomes, params, native_params(params)
+    return rng, genomes, params, native_params(params, vector)
 
 
-@pytest.mark.parametrize("radius", [None, 0.0, 1.0], ids=["random", "zero", "max"])
-def test_one_step_matches_jax_and_reference(radius) -> None:
-    rng, genomes, params, nparams = _setup(10, radius)
+# Tiles of 4, 8 and 16 rows: SMALL's populations (6 and 9 E, 2 and 2 I) leave partial tiles.
+@pytest.mark.parametrize(
+    ("radius", "vector"),
+    [(None, None), (0.0, None), (1.0, None), (None, 4), (None, 8), (None, 16), (1.0, 16)],
+    ids=["random", "zero", "max", "random-4", "random-8", "random-16", "max-16"],
+)
+def test_one_step_matches_jax_and_reference(radius, vector) -> None:
+    rng, genomes, params, nparams = _setup(10, radius, vector=vector)
     state = random_state(params, rng)
     sensors = jnp.asarray(rng.random((B, SMALL.n_sensor_inputs)), jnp.float32)
     lesion = jnp.asarray(rng.random((B, 2)) < 0.3, jnp.float32)
@@ -57,8 +62,9 @@ def test_one_step_matches_jax_and_reference(radius) -> None:
             np.testing.assert_allclose(a, n, rtol=1e-5, atol=1e-6)
 
 
-def test_lifetime_matches_the_jax_path() -> None:
-    rng, _, params, nparams = _setup(11)
+@pytest.mark.parametrize("vector", [4, 16])
+def test_lifetime_matches_the_jax_path(vector) -> None:
+    rng, _, params, nparams = _setup(11, vector=vector)
     seq = jnp.asarray(rng.random((200, B, SMALL.n_sensor_inputs)), jnp.float32)
     final_jax, motors_jax = jax.jit(simulate)(params, init_state(params), seq)
     final_nat, motors_nat = jax.jit(native_simulate)(nparams, native_init(nparams, params), seq)
@@ -73,8 +79,9 @@ def test_lifetime_matches_the_jax_path() -> None:
             np.testing.assert_allclose(np.asarray(w_nat)[live], np.asarray(w_jax)[live], 1e-4, 1e-5)
 
 
-def test_layout_round_trip_and_motor() -> None:
-    rng, _, params, nparams = _setup(12)
+@pytest.mark.parametrize("vector", [4, 8, 16])
+def test_layout_round_trip_and_motor(vector) -> None:
+    rng, _, params, nparams = _setup(12, vector=vector)
     state = random_state(params, rng)
     back = to_network_state(nparams, to_native_state(nparams, state))
     for name in ("P", "M"):

@@ -8,10 +8,9 @@ compiler is found (or ``HCCE_NATIVE=0``), ``available()`` says why and the pure-
 
 from hcce.neural.native.build import NativeUnavailable, available, load
 from hcce.neural.native.step import (
-    LaneLayout,
     NativeParams,
     NativeState,
-    lane_layout,
+    TileLayout,
     native_init,
     native_motor,
     native_outputs,
@@ -19,17 +18,17 @@ from hcce.neural.native.step import (
     native_params,
     native_simulate,
     native_step,
+    tile_layout,
     to_native_state,
     to_network_state,
 )
 
 __all__ = [
-    "LaneLayout",
     "NativeParams",
     "NativeState",
     "NativeUnavailable",
+    "TileLayout",
     "available",
-    "lane_layout",
     "load",
     "native_init",
     "native_motor",
@@ -38,6 +37,7 @@ __all__ = [
     "native_params",
     "native_simulate",
     "native_step",
+    "tile_layout",
     "to_native_state",
     "to_network_state",
 ]

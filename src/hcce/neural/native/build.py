@@ -24,7 +24,15 @@ TARGET = "hcce_brain_step"
 # Compiled with -ffast-math but linked without it: GCC < 13 links crtfastmath.o into a shared
 # library built with -ffast-math, whose constructor turns on flush-to-zero for the whole
 # process on load -- silently changing float semantics for NumPy, JAX and everything else.
-COMPILE_FLAGS = ("-O3", "-march=native", "-ffast-math", "-fopenmp", "-fPIC", "-std=c++17")
+COMPILE_FLAGS = (
+    "-O3",
+    "-march=native",
+    "-ffast-math",
+    "-fopenmp",
+    "-fPIC",
+    "-std=c++17",
+    "-Wno-psabi",  # wide vector types in inline helpers only: no ABI is crossed
+)
 LINK_FLAGS = ("-shared", "-fopenmp")
 FLAGS = COMPILE_FLAGS + LINK_FLAGS
 
@@ -46,8 +54,14 @@ def _cpu_flags() -> str:
     return ""
 
 
-def native_lanes(cpu_flags: str) -> int:
-    """Assemblies per SIMD vector: one float32 register of the widest unit the CPU has."""
+def native_vector(cpu_flags: str) -> int:
+    """Rows per kernel tile: the float32 width of the widest SIMD unit the CPU has, unless
+    ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (for benchmarks)."""
+    env = os.environ.get("HCCE_VECTOR")
+    if env:
+        if env not in ("4", "8", "16"):
+            raise ValueError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
+        return int(env)
     words = set(cpu_flags.split())
     if "avx512f" in words:
         return 16
@@ -67,8 +81,7 @@ def _compile(source: Path, out: Path, compiler: str) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     obj = tmp[:-3] + ".o"
-    lanes = native_lanes(_cpu_flags())
-    defines = (f"-DHCCE_LANES={lanes}", "-isystem", include)
+    defines = ("-isystem", include)
     steps = (
         [compiler, *COMPILE_FLAGS, *defines, "-c", str(source), "-o", obj],
         [compiler, *LINK_FLAGS, obj, "-o", tmp],
@@ -122,9 +135,9 @@ def load() -> ctypes.CDLL:
     return lib
 
 
-def lanes() -> int:
-    """Lane width of the loaded kernel (assemblies per SIMD vector)."""
-    return int(load().hcce_brain_lanes())
+def vector_width() -> int:
+    """Rows per tile for the kernel: the machine's float32 SIMD width (or ``HCCE_VECTOR``)."""
+    return native_vector(_cpu_flags())
 
 
 def available() -> tuple[bool, str]:

@@ -1,16 +1,21 @@
-"""The native brain step as JAX functions: lane layout, FFI call, conversions.
+"""The native brain step as JAX functions: tile layout, FFI call, conversions.
 
-Assemblies are the innermost (SIMD) axis: every buffer is ``[groups, items, lanes]`` with
-B padded up to a multiple of the kernel's lane width (padding lanes have all constants 0).
-Per agent, ``consts`` holds the rows ``[n_post][n_pre]`` of folded constants C (rows: E then
-I targets; columns: afferent terminals, E, I), then 9 values per synapse set (eta, five rule
-coefficients, three selectors), then alpha, beta, theta of E and I; ``weights`` holds the
-rows of W in the same layout. The same model as ``hcce.neural.network``: a test proves the
-two agree with each other and with the reference.
+One assembly per buffer row: every buffer is ``[B, items]``. An agent's target rows (E, then
+I) are padded to tiles of V rows (the kernel's vector width, one row per SIMD lane). Per
+agent, per tile and per synapse set (afferent, E, I columns), ``consts`` holds a block
+``[n_src][V]`` of folded constants C where lane l's slot k is row l's k-th live synapse
+(C != 0) of the set, live ones first in ascending column order; ``cols`` the presynaptic
+index of every slot and ``weights`` W in the same blocks; then per agent 9 values per synapse
+set (eta, five rule coefficients, three selectors) and alpha, beta, theta of E and I.
+``counts`` holds, per tile and set, the largest live count of the tile's rows: the kernel
+reads only those slots. ``acts`` holds a_E then a_I per agent, each padded to whole tiles.
+The same model as ``hcce.neural.network``: a test proves the two agree with each other and
+with the reference.
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 from dataclasses import dataclass
 
@@ -18,117 +23,165 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.neural.native.build import TARGET, lanes, load
+from hcce.neural.native.build import TARGET, load, vector_width
 from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
 from hcce.neural.params import NetworkParams
 from hcce.neural.spec import NetworkSpec
 
 
 @dataclass(frozen=True)
-class LaneLayout:
-    """Static description of the lane buffers (hashable: part of the pytree structure)."""
+class TileLayout:
+    """Static description of the tile buffers (hashable: part of the pytree structure)."""
 
     batch: int
-    lanes: int
-    groups: int
+    vector: int  # rows per tile: the kernel's SIMD width
     agent_meta: tuple[int, ...]  # per agent: n_e, n_i, n_a, c_off, w_off, act_off, link0, n_links
     link_meta: tuple[int, ...]  # per afferent link: offset in the outputs vector, size
     n_const: int
     n_weights: int
     n_acts: int
+    n_tiles: int
 
 
-def lane_layout(spec: NetworkSpec, batch: int, n_lanes: int) -> LaneLayout:
+def _tiles(n: int, vector: int) -> int:
+    return -(-n // vector)
+
+
+def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
     out_offset, start = {}, 0
     for agent in spec.agents:
         out_offset[agent.name], start = start, start + agent.n_e
     for sensor in spec.sensors:
         out_offset[sensor.name], start = start, start + sensor.size
     agent_meta, link_meta = [], []
-    c_off = w_off = act_off = 0
+    c_off = w_off = act_off = tiles = 0
     for agent in spec.agents:
         links = spec.links_onto(agent.name)
         n_a = sum(spec.source_size(lk.source) for lk in links)
-        n_post, n_pre = agent.n_e + agent.n_i, n_a + agent.n_e + agent.n_i
+        n_tiles = _tiles(agent.n_e, vector) + _tiles(agent.n_i, vector)
+        n_pre = n_a + agent.n_e + agent.n_i
         agent_meta += [agent.n_e, agent.n_i, n_a, c_off, w_off, act_off, len(link_meta) // 2]
         agent_meta.append(len(links))
         for lk in links:
             link_meta += [out_offset[lk.source], spec.source_size(lk.source)]
-        c_off += n_post * n_pre + 6 * 9 + 2 * 3
-        w_off += n_post * n_pre
-        act_off += n_post
-    groups = -(-batch // n_lanes)
-    return LaneLayout(
-        batch, n_lanes, groups, tuple(agent_meta), tuple(link_meta), c_off, w_off, act_off
+        block = n_tiles * vector * n_pre
+        c_off += block + 6 * 9 + 2 * 3
+        w_off += block
+        act_off += n_tiles * vector
+        tiles += n_tiles
+    return TileLayout(
+        batch, vector, tuple(agent_meta), tuple(link_meta), c_off, w_off, act_off, tiles
     )
 
 
 @dataclass(frozen=True)
 class NativeParams:
-    consts: jax.Array  # [groups, n_const, lanes] float32
-    cols: jax.Array  # [groups, n_weights] int32: per row, active columns first, ascending
-    counts: jax.Array  # [groups, n_acts] int32: active columns per row
-    layout: LaneLayout
+    consts: jax.Array  # [B, n_const] float32
+    cols: jax.Array  # [B, n_weights] int32: the presynaptic index of every slot
+    counts: jax.Array  # [B, 3 * n_tiles] int32: slots to read per tile and set
+    layout: TileLayout
     spec: NetworkSpec
 
 
 @dataclass(frozen=True)
 class NativeState:
-    weights: jax.Array  # [groups, n_weights, LANES]
-    acts: jax.Array  # [groups, n_acts, LANES]
+    weights: jax.Array  # [B, n_weights], in the blocks of NativeParams.cols
+    acts: jax.Array  # [B, n_acts]
 
 
 jax.tree_util.register_dataclass(NativeParams, ["consts", "cols", "counts"], ["layout", "spec"])
 jax.tree_util.register_dataclass(NativeState, ["weights", "acts"], [])
 
 
-def to_lanes(x: jax.Array, layout: LaneLayout) -> jax.Array:
-    """``[B, n] -> [groups, n, lanes]``, padding the batch with zeros."""
-    pad = layout.groups * layout.lanes - x.shape[0]
-    x = jnp.pad(x, ((0, pad), (0, 0)))
-    return x.reshape(layout.groups, layout.lanes, x.shape[1]).transpose(0, 2, 1)
+def _agent_meta(layout: TileLayout, index: int) -> tuple[int, ...]:
+    return layout.agent_meta[8 * index : 8 * index + 8]
 
 
-def from_lanes(x: jax.Array, batch: int) -> jax.Array:
-    """``[groups, n, lanes] -> [B, n]``."""
-    return x.transpose(0, 2, 1).reshape(-1, x.shape[1])[:batch]
-
-
-def _rows(blocks) -> jax.Array:
-    """Six set blocks ``[B, n_P, n_src]`` -> one agent's rows, flattened ``[B, n_post * n_pre]``."""
+def _padded_rows(blocks, n_e: int, n_i: int, vector: int) -> jax.Array:
+    """Six set blocks ``[B, n_P, n_src]`` -> the agent's rows ``[B, rows, n_pre]``, E and I
+    targets each padded with zero rows to whole tiles."""
     top = jnp.concatenate(blocks[:3], axis=-1)
     bottom = jnp.concatenate(blocks[3:], axis=-1)
-    rows = jnp.concatenate([top, bottom], axis=-2)
-    return rows.reshape(rows.shape[0], -1)
+    pad = lambda x, n: jnp.pad(x, ((0, 0), (0, _tiles(n, vector) * vector - n), (0, 0)))  # noqa: E731
+    return jnp.concatenate([pad(top, n_e), pad(bottom, n_i)], axis=-2)
 
 
-def _active_columns(rows: jax.Array, layout: LaneLayout, n_post: int):
-    """Per lane group and row, the columns whose constant is non-zero in some lane (first,
-    ascending) and how many: the kernel reads and learns only those."""
-    lanes = to_lanes(rows, layout).reshape(layout.groups, n_post, -1, layout.lanes)
-    active = jnp.any(lanes != 0, axis=-1)
-    order = jnp.argsort(~active, axis=-1, stable=True).astype(jnp.int32)
-    return order.reshape(layout.groups, -1), active.sum(-1).astype(jnp.int32)
+def _set_cuts(n_a: int, n_e: int, n_i: int) -> tuple[tuple[int, int], ...]:
+    cuts = (0, n_a, n_a + n_e, n_a + n_e + n_i)
+    return tuple(itertools.pairwise(cuts))
 
 
-def native_params(params: NetworkParams, n_lanes: int | None = None) -> NativeParams:
-    """The lane layout of ``params``; ``n_lanes`` defaults to the loaded kernel's width."""
+def _to_tiles(rows: jax.Array, vector: int) -> jax.Array:
+    """``[B, rows, n]`` -> ``[B, tiles * n * vector]`` (slot-major, lane-minor per tile)."""
+    b, r, n = rows.shape
+    return rows.reshape(b, r // vector, vector, n).transpose(0, 1, 3, 2).reshape(b, -1)
+
+
+def _from_tiles(flat: jax.Array, rows: int, n: int, vector: int) -> jax.Array:
+    b = flat.shape[0]
+    return flat.reshape(b, rows // vector, n, vector).transpose(0, 1, 3, 2).reshape(b, rows, n)
+
+
+def _orders(rows: jax.Array, cuts) -> list[jax.Array]:
+    """Per set, each row's permutation putting its live columns first, ascending."""
+    return [
+        jnp.argsort(rows[..., a:b] == 0, axis=-1, stable=True).astype(jnp.int32) for a, b in cuts
+    ]
+
+
+def _permute(rows: jax.Array, orders, cuts) -> jax.Array:
+    return jnp.concatenate(
+        [
+            jnp.take_along_axis(rows[..., a:b], o, axis=-1)
+            for o, (a, b) in zip(orders, cuts, strict=True)
+        ],
+        axis=-1,
+    )
+
+
+def _agent_orders(nparams: NativeParams):
+    """Per agent: its spec, meta and per-set row permutations (from ``cols``)."""
+    layout = nparams.layout
+    for index, agent in enumerate(nparams.spec.agents):
+        meta = _agent_meta(layout, index)
+        n_e, n_i, n_a, _, w_off = meta[:5]
+        n_pre = n_a + n_e + n_i
+        n_rows = (_tiles(n_e, layout.vector) + _tiles(n_i, layout.vector)) * layout.vector
+        block = nparams.cols[:, w_off : w_off + n_rows * n_pre]
+        cols = _from_tiles(block, n_rows, n_pre, layout.vector)
+        cuts = _set_cuts(n_a, n_e, n_i)
+        yield agent, meta, [cols[..., a:b] - a for a, b in cuts], cuts
+
+
+def native_params(params: NetworkParams, vector: int | None = None) -> NativeParams:
+    """The tile layout of ``params``: ``vector`` rows per tile (4, 8 or 16), by default the
+    loaded kernel's native SIMD width (the fast one)."""
     spec = params.spec
     batch = next(iter(params.agents.values())).w0.shape[0]
-    layout = lane_layout(spec, batch, n_lanes or lanes())
-    parts, cols, counts = [], [], []
+    v = vector or vector_width()
+    if v not in (4, 8, 16):
+        raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
+    layout = tile_layout(spec, batch, v)
+    consts, cols, counts = [], [], []
     for agent in spec.agents:
         p = params.agents[agent.name]
-        rows = _rows(p.coef).astype(jnp.float32)
+        rows = _padded_rows(p.coef, agent.n_e, agent.n_i, v).astype(jnp.float32)
+        cuts = _set_cuts(rows.shape[-1] - agent.n_e - agent.n_i, agent.n_e, agent.n_i)
+        orders = _orders(rows, cuts)
+        live = jnp.stack([(rows[..., a:b] != 0).sum(-1) for a, b in cuts], axis=-1)
+        tile_max = live.reshape(batch, -1, v, 3).max(axis=2)  # [B, tiles, 3]
+        index = jnp.concatenate([o + a for o, (a, _) in zip(orders, cuts, strict=True)], -1)
         sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
         pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
-        parts += [rows, sets.reshape(batch, -1), pops.reshape(batch, -1)]
-        order, count = _active_columns(rows, layout, agent.n_e + agent.n_i)
-        cols.append(order)
-        counts.append(count)
-    consts = to_lanes(jnp.concatenate(parts, axis=-1).astype(jnp.float32), layout)
+        consts += [
+            _to_tiles(_permute(rows, orders, cuts), v),
+            sets.reshape(batch, -1).astype(jnp.float32),
+            pops.reshape(batch, -1).astype(jnp.float32),
+        ]
+        cols.append(_to_tiles(index, v))
+        counts.append(tile_max.reshape(batch, -1).astype(jnp.int32))
     return NativeParams(
-        consts=consts,
+        consts=jnp.concatenate(consts, axis=-1),
         cols=jnp.concatenate(cols, axis=-1),
         counts=jnp.concatenate(counts, axis=-1),
         layout=layout,
@@ -136,46 +189,47 @@ def native_params(params: NetworkParams, n_lanes: int | None = None) -> NativePa
     )
 
 
+def _padded_acts(acts: jax.Array, n: int, vector: int) -> jax.Array:
+    return jnp.pad(acts, ((0, 0), (0, _tiles(n, vector) * vector - n)))
+
+
 def to_native_state(nparams: NativeParams, state: NetworkState) -> NativeState:
-    spec, layout = nparams.spec, nparams.layout
-    weights = jnp.concatenate([_rows(state.weights[a.name]) for a in spec.agents], axis=-1)
-    acts = jnp.concatenate(
-        [jnp.concatenate(state.activations[a.name], -1) for a in spec.agents], -1
-    )
+    v = nparams.layout.vector
+    weights, acts = [], []
+    for agent, _, orders, cuts in _agent_orders(nparams):
+        rows = _padded_rows(state.weights[agent.name], agent.n_e, agent.n_i, v)
+        weights.append(_to_tiles(_permute(rows, orders, cuts), v))
+        a_e, a_i = state.activations[agent.name]
+        acts += [_padded_acts(a_e, agent.n_e, v), _padded_acts(a_i, agent.n_i, v)]
     return NativeState(
-        weights=to_lanes(weights.astype(jnp.float32), layout),
-        acts=to_lanes(acts.astype(jnp.float32), layout),
+        weights=jnp.concatenate(weights, axis=-1).astype(jnp.float32),
+        acts=jnp.concatenate(acts, axis=-1).astype(jnp.float32),
     )
 
 
 def native_init(nparams: NativeParams, params: NetworkParams) -> NativeState:
-    """Fresh lifetime (activations 0, weights at w0) in the lane layout."""
+    """Fresh lifetime (activations 0, weights at w0) in the tile layout."""
     return to_native_state(nparams, init_state(params))
 
 
-def _agent_meta(layout: LaneLayout, index: int) -> tuple[int, ...]:
-    return layout.agent_meta[8 * index : 8 * index + 8]
-
-
 def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState:
-    """The lane state back in the pure-JAX path's layout (for tests, measures, inspection)."""
-    layout = nparams.layout
-    weights = from_lanes(nstate.weights, layout.batch)
-    acts = from_lanes(nstate.acts, layout.batch)
+    """The tile state back in the pure-JAX path's layout (for tests, measures, inspection)."""
+    v = nparams.layout.vector
     activations, blocks = {}, {}
-    for index, agent in enumerate(nparams.spec.agents):
-        n_e, n_i, n_a, _, w_off, act_off, _, _ = _agent_meta(layout, index)
-        n_post, n_pre = n_e + n_i, n_a + n_e + n_i
+    for agent, meta, orders, cuts in _agent_orders(nparams):
+        n_e, n_i, n_a, _, w_off, act_off = meta[:6]
+        n_pre = n_a + n_e + n_i
+        rows_e, rows_i = _tiles(n_e, v) * v, _tiles(n_i, v) * v
         activations[agent.name] = (
-            acts[:, act_off : act_off + n_e],
-            acts[:, act_off + n_e : act_off + n_post],
+            nstate.acts[:, act_off : act_off + n_e],
+            nstate.acts[:, act_off + rows_e : act_off + rows_e + n_i],
         )
-        rows = weights[:, w_off : w_off + n_post * n_pre].reshape(-1, n_post, n_pre)
-        cuts = (0, n_a, n_a + n_e, n_pre)
+        flat = nstate.weights[:, w_off : w_off + (rows_e + rows_i) * n_pre]
+        permuted = _from_tiles(flat, rows_e + rows_i, n_pre, v)
+        inverse = [jnp.argsort(o, axis=-1) for o in orders]
+        rows = _permute(permuted, inverse, cuts)
         blocks[agent.name] = tuple(
-            rows[:, r0:r1, cuts[k] : cuts[k + 1]]
-            for r0, r1 in ((0, n_e), (n_e, n_post))
-            for k in range(3)
+            rows[:, r0:r1, a:b] for r0, r1 in ((0, n_e), (rows_e, rows_e + n_i)) for a, b in cuts
         )
     return NetworkState(activations=activations, weights=blocks)
 
@@ -218,12 +272,13 @@ def native_step(
         nparams.counts,
         nstate.weights,
         nstate.acts,
-        to_lanes(sensors.astype(jnp.float32), layout),
-        to_lanes(lesion.astype(jnp.float32), layout),
+        sensors.astype(jnp.float32),
+        lesion.astype(jnp.float32),
         agent_meta=np.asarray(layout.agent_meta, np.int64),
         link_meta=np.asarray(layout.link_meta, np.int64),
         learn=np.int64(learn),
         threads=np.int64(threads or default_threads()),
+        vector=np.int64(layout.vector),
     )
     return NativeState(weights=weights, acts=acts)
 
@@ -232,22 +287,14 @@ def native_outputs(nparams: NativeParams, nstate: NativeState, agent: str) -> ja
     """Excitatory activations ``[B, n_E]`` of one agent (no lesion applied)."""
     names = [a.name for a in nparams.spec.agents]
     n_e, _, _, _, _, act_off, _, _ = _agent_meta(nparams.layout, names.index(agent))
-    return from_lanes(nstate.acts[:, act_off : act_off + n_e], nparams.layout.batch)
+    return nstate.acts[:, act_off : act_off + n_e]
 
 
 def native_outputs_many(
     nparams: NativeParams, nstate: NativeState, agents: tuple[str, ...]
 ) -> dict[str, jax.Array]:
-    """:func:`native_outputs` of several agents with one lane-to-batch transpose."""
-    names = [a.name for a in nparams.spec.agents]
-    parts, spans, start = [], {}, 0
-    for agent in agents:
-        n_e, _, _, _, _, act_off, _, _ = _agent_meta(nparams.layout, names.index(agent))
-        parts.append(nstate.acts[:, act_off : act_off + n_e])
-        spans[agent] = (start, start + n_e)
-        start += n_e
-    flat = from_lanes(jnp.concatenate(parts, axis=1), nparams.layout.batch)
-    return {agent: flat[:, a:b] for agent, (a, b) in spans.items()}
+    """:func:`native_outputs` of several agents."""
+    return {agent: native_outputs(nparams, nstate, agent) for agent in agents}
 
 
 def native_motor(nparams: NativeParams, nstate: NativeState, lesion=None) -> jax.Array:
