@@ -1,5 +1,6 @@
 """The closed loop: both brain backends drive the same robots the same way; a silenced motor
-agent stops the robot; the per-step record is consistent; a second call compiles nothing."""
+agent stops the robot; the per-step record is consistent; a second call compiles nothing;
+splitting the batch over host devices changes no number."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 from brain_cases import SPEC, WORLD, genomes, inputs
 
 from hcce.brain.backend import resolve_backend
-from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit, run_lifetimes, split_devices
 from hcce.neural import native
 from hcce.neural.params import build_params
 from hcce.world.protocol import PARKED
@@ -77,3 +78,34 @@ def test_backend_names() -> None:
     with pytest.raises(ValueError, match="unknown brain backend 'cuda'"):
         resolve_backend("cuda")
     assert jax.default_backend() == "cpu"
+
+
+def test_split_devices_keeps_key_groups_whole() -> None:
+    assert split_devices(64, 1, 2) == 2  # one key: every part gets it
+    assert split_devices(64, 2, 2) == 2  # one task per device
+    assert split_devices(63, 1, 2) == 1  # uneven batch
+    assert split_devices(60, 3, 2) == 1  # a key group would straddle two devices
+    assert split_devices(60, 3, 3) == 3
+
+
+@pytest.mark.parametrize("backend", ["jax", "native"])
+@pytest.mark.parametrize("groups", [1, 2])
+def test_split_over_host_devices_changes_nothing(backend, groups) -> None:
+    if backend == "native" and not NATIVE_OK:
+        pytest.skip(f"native kernel unavailable: {WHY}")
+    assert jax.local_device_count() >= 2  # conftest exposes two host devices
+    params = build_params(SPEC, genomes(3))
+    keys, schedule, lesion = inputs()
+    keys = jnp.stack([jax.random.key(s) for s in range(groups)])
+    schedule = schedule.at[: schedule.shape[0] // 2].set(1)  # two strategies in one batch
+    count = Reducer(
+        init=lambda: jnp.zeros(()),
+        update=lambda acc, info, acts: acc + info["reward"] + acts["A"].sum(),
+        finalize=lambda acc: {"sum": acc},
+    )
+    config = RolloutConfig(world=WORLD, backend=backend, record=("A",))
+    one = run_lifetimes(params, keys, schedule, lesion, config, count, True, devices=1)
+    two = run_lifetimes(params, keys, schedule, lesion, config, count, True, devices=2)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert np.asarray(one[1][0]["pos"]).std(axis=1).max() > 0  # the robots differ

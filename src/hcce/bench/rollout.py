@@ -2,10 +2,12 @@
 through whole lifetimes with plasticity and the measure reductions on, as an evaluation runs.
 
 Measured side by side in one process: rollout throughput at several batch sizes on the
-fastest brain path and the pure-JAX baseline; the NumPy reference step of the same network;
-the machine's fp32 matrix-multiply peak (NumPy) and a streaming ceiling (the simplest fused
-Hebbian update over as many synapses, jitted); compile time; peak memory; and a paper-scale
-epoch of ``redesign`` extrapolated from a measured fraction of it.
+fastest brain path, split over the host devices as evaluations run (``run_lifetimes``) and on
+one device, and the pure-JAX baseline (the dense masked plastic ``vmap``, one device); the
+NumPy reference step of the same network; the machine's fp32 matrix-multiply peak (NumPy) and
+a streaming ceiling (the simplest fused Hebbian update over as many synapses, jitted); compile
+time; peak memory; and a paper-scale epoch of ``redesign`` extrapolated from a measured
+fraction of it.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from hcce.bench.timing import best_time
 class Row:
     path: str
     batch: int
+    devices: int
     steps_per_s: float
     compile_s: float
 
@@ -58,19 +61,21 @@ def _setup(batch: int, quick: bool):
     )
 
 
-def time_rollout(path: str, batch: int, quick: bool) -> Row:
-    from hcce.brain.rollout import RolloutConfig, lifetimes_jit
+def time_rollout(path: str, batch: int, quick: bool, devices: int | None = None) -> Row:
+    """One closed-loop configuration; ``devices`` None: all host devices (as evaluations)."""
+    from hcce.brain.rollout import RolloutConfig, run_lifetimes, split_devices
 
     exp, params, schedule, lesion, reducer, mcfg = _setup(batch, quick)
     config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
     keys = jax.random.key(0)[None]  # common random numbers: one key for the batch
-    run = lambda: lifetimes_jit(params, keys, schedule, lesion, config, reducer)  # noqa: E731
+    n = split_devices(batch, 1, devices)
+    run = lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer, devices=n)  # noqa: E731
     start = time.perf_counter()
     jax.block_until_ready(run())
     first = time.perf_counter() - start
     seconds = best_time(run, repeats=1 if quick else 2)
     steps = batch * exp.world.lifetime_steps
-    return Row(path, batch, steps / seconds, max(first - seconds, 0.0))
+    return Row(path, batch, n, steps / seconds, max(first - seconds, 0.0))
 
 
 def matmul_peak(n: int) -> float:
@@ -114,10 +119,12 @@ def measure(quick: bool) -> dict:
     fastest = resolve_backend("auto")
     batches = (8,) if quick else (32, 64, 128, 256)
     rows = [time_rollout(fastest, b, quick) for b in batches]
+    if jax.local_device_count() > 1:  # the same path on one device, for the split's share
+        rows.append(time_rollout(fastest, batches[-1] if quick else 64, quick, devices=1))
     if fastest != "jax":  # the straightforward dense masked plastic vmap, same run
-        rows.append(time_rollout("jax", batches[-1] if quick else 64, quick))
+        rows.append(time_rollout("jax", batches[-1] if quick else 64, quick, devices=1))
     best = max((r for r in rows if r.path == fastest), key=lambda r: r.steps_per_s)
-    baseline = next(r for r in rows if r.path == "jax")
+    baseline = next(r for r in rows if r.path == "jax" and r.devices == 1)
     from hcce.bench.models import stage2_spec
 
     synapses = stage2_spec().n_synapses
@@ -130,6 +137,7 @@ def measure(quick: bool) -> dict:
         "rows": [r.__dict__ for r in rows],
         "path": fastest,
         "best_batch": best.batch,
+        "best_devices": best.devices,
         "assembly_steps_per_s": best.steps_per_s,
         "synapse_updates_per_s": sups,
         "baseline_ratio": best.steps_per_s / baseline.steps_per_s,
@@ -155,11 +163,15 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
         return out
     console = console or Console()
     table = Table(title="closed-loop rollout, stage-2 model (plasticity and measures on)")
-    for col in ("brain", "B", "assembly-steps/s", "compile s"):
+    for col in ("brain", "B", "devices", "assembly-steps/s", "compile s"):
         table.add_column(col, justify="right")
     for r in out["rows"]:
         table.add_row(
-            r["path"], str(r["batch"]), f"{r['steps_per_s']:,.0f}", f"{r['compile_s']:.1f}"
+            r["path"],
+            str(r["batch"]),
+            str(r["devices"]),
+            f"{r['steps_per_s']:,.0f}",
+            f"{r['compile_s']:.1f}",
         )
     console.print(table)
     for key in ("assembly_steps_per_s", "synapse_updates_per_s", "baseline_ratio",

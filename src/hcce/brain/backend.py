@@ -68,5 +68,13 @@ def resolve_backend(name: str = "auto") -> str:
     return name
 
 
-def brain_ops(name: str) -> BrainOps:
+def brain_ops(name: str, threads: int | None = None) -> BrainOps:
+    """The backend's functions; ``threads``: the native kernel's threads (None: all cores)."""
+    if name == "native" and threads is not None:
+        return BrainOps(
+            prepare=NATIVE_OPS.prepare,
+            init=NATIVE_OPS.init,
+            step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads),
+            excitatory_many=NATIVE_OPS.excitatory_many,
+        )
     return {"jax": JAX_OPS, "native": NATIVE_OPS}[name]

@@ -11,22 +11,32 @@ step t's observation (a(t+1)).
 
 Strategy schedules, keys and lesion masks are traced inputs with a leading B axis, so tasks,
 reversals and lesions batch together without recompiling.
+
+:func:`run_lifetimes` splits the batch evenly over the local devices (on a CPU, the XLA host
+devices: one per core), each running its own scan with its own share of the kernel threads:
+every part of a step (brain, world, measures) then runs on both cores, with no barrier between
+them. Assemblies are independent and keep their lifetime keys, so the results are those of one
+device.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from hcce.brain.backend import brain_ops, read_out
 from hcce.neural.params import NetworkParams
 from hcce.world.config import WorldConfig
-from hcce.world.env import reset_batch, step_batch
+from hcce.world.env import observation_noise, reset_batch, step_batch_noisy
 from hcce.world.protocol import EnvParams, step_key
 
 # The per-step fields a full trace keeps (besides the recorded agents' activations).
@@ -61,6 +71,7 @@ class RolloutConfig:
     world: WorldConfig
     backend: str = "jax"
     record: tuple[str, ...] = ()
+    threads: int | None = None  # native kernel threads (None: one per available core)
 
 
 def lifetimes(
@@ -81,7 +92,7 @@ def lifetimes(
     Returns ``(reduced, record)``: the reducer's output per assembly (or None) and, with
     ``trace``, the per-step fields ``[steps, B, ...]`` and activations (else None).
     """
-    ops = brain_ops(config.backend)
+    ops = brain_ops(config.backend, config.threads)
     world = config.world
     env_params = EnvParams(schedule=schedule)
     prepared = ops.prepare(params)
@@ -95,25 +106,32 @@ def lifetimes(
     brain = ops.init(prepared, params)
     acc = jax.vmap(lambda _: reducer.init())(schedule) if reducer else None
 
-    def world_step(env, action, t):
-        def one_group(key, env, action, p):
-            return step_batch(step_key(key, t), env, action, p, world)
+    steps = jnp.arange(world.lifetime_steps)
+    # The whole lifetime's sensor noise, drawn before the scan in one batched call per group
+    # (the same numbers as drawing it step by step from step_key: XLA:CPU runs each threefry
+    # draw as a small loop, which cost more than the rest of the world step).
+    noise = jax.vmap(lambda k: jax.vmap(lambda t: observation_noise(step_key(k, t), world))(steps))(
+        keys
+    ).swapaxes(0, 1)  # [steps, G, 24]
 
-        out = jax.vmap(one_group)(keys, split(env), split(action), grouped)
+    def world_step(env, action, noise_t):
+        def one_group(n, env, action, p):
+            return step_batch_noisy(n, env, action, p, world)
+
+        out = jax.vmap(one_group)(noise_t, split(env), split(action), grouped)
         return merge(out)
 
-    def body(carry, t):
+    def body(carry, noise_t):
         env, brain, acc, obs = carry
         brain = ops.step(prepared, brain, obs, lesion)
         action, acts = read_out(ops, prepared, brain, lesion, config.record)
-        obs, env, _, _, info = world_step(env, action, t)
+        obs, env, _, _, info = world_step(env, action, noise_t)
         if reducer:
             acc = jax.vmap(reducer.update)(acc, info, acts)
         out = ({f: info[f] for f in TRACE_FIELDS}, acts) if trace else None
         return (env, brain, acc, obs), out
 
-    steps = jnp.arange(world.lifetime_steps)
-    (env, brain, acc, obs), record = jax.lax.scan(body, (env, brain, acc, obs), steps)
+    (env, brain, acc, obs), record = jax.lax.scan(body, (env, brain, acc, obs), noise)
     reduced = jax.vmap(reducer.finalize)(acc) if reducer else None
     return reduced, record
 
@@ -122,3 +140,57 @@ def lifetimes(
 def lifetimes_jit(params, keys, schedule, lesion, config, reducer=None, trace=False):
     """:func:`lifetimes`, compiled once per (shapes, config, reducer, trace)."""
     return lifetimes(params, keys, schedule, lesion, config, reducer, trace)
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def split_devices(batch: int, groups: int, devices: int | None = None) -> int:
+    """How many local devices a batch of ``batch`` assemblies in ``groups`` key groups can be
+    split over evenly (1: run on one device)."""
+    n = jax.local_device_count() if devices is None else devices
+    while n > 1:
+        if batch % n == 0 and (groups == 1 or groups % n == 0):
+            return n
+        n -= 1
+    return 1
+
+
+@functools.lru_cache(maxsize=32)
+def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bool):
+    mesh = Mesh(jax.local_devices()[:n], ("d",))
+    threads = config.threads or max(1, _cores() // n)
+    local = replace(config, threads=threads)
+
+    def run(params, keys, schedule, lesion):
+        return lifetimes(params, keys, schedule, lesion, local, reducer, trace)
+
+    batch = P("d")
+    fn = jax.shard_map(
+        run,
+        mesh=mesh,
+        in_specs=(batch, batch if split_keys else P(), batch, batch),
+        out_specs=(batch, P(None, "d")),  # the trace is [steps, B, ...]
+        check_vma=False,
+    )
+    return jax.jit(fn)
+
+
+def run_lifetimes(
+    params: NetworkParams,
+    keys: jax.Array,
+    schedule: jax.Array,
+    lesion: jax.Array,
+    config: RolloutConfig,
+    reducer: Reducer | None = None,
+    trace: bool = False,
+    devices: int | None = None,
+):
+    """:func:`lifetimes` (same arguments and results), the batch split over ``devices`` local
+    devices (default: all that split it evenly; see :func:`split_devices`)."""
+    n = split_devices(schedule.shape[0], keys.shape[0], devices)
+    if n == 1:
+        return lifetimes_jit(params, keys, schedule, lesion, config, reducer, trace)
+    fn = _sharded(config, reducer, trace, n, keys.shape[0] > 1)
+    return fn(params, keys, jnp.asarray(schedule), jnp.asarray(lesion))

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
-from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.brain.rollout import Reducer, RolloutConfig, run_lifetimes
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
 
@@ -109,7 +109,7 @@ class Evaluator:
         names = [a.name for a in exp.model.agents]
         for agent in self.lesion:
             lesion[:, names.index(agent)] = 1.0
-        reduced, _ = lifetimes_jit(
+        reduced, _ = run_lifetimes(
             params, keys, jnp.asarray(schedule), jnp.asarray(lesion), self._config, self._reducer
         )
         out = {}

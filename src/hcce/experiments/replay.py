@@ -16,7 +16,7 @@ import numpy as np
 
 from hcce import store
 from hcce.brain.backend import resolve_backend
-from hcce.brain.rollout import RolloutConfig, lifetimes_jit
+from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.experiments.evaluator import make_reducer, measure_config
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
 from hcce.neural.params import build_params
@@ -86,7 +86,7 @@ def replay(
     mcfg = measure_config(exp)
     record = tuple(dict.fromkeys((*mcfg.agents, *names)))
     config = RolloutConfig(world=world, backend=resolve_backend(backend), record=record)
-    reduced, rec = lifetimes_jit(
+    reduced, rec = run_lifetimes(
         params,
         keys,
         jnp.asarray(np.broadcast_to(schedule, (k, world.n_pairs))),

@@ -84,8 +84,20 @@ def _pair_values(state: EnvState, params: P.EnvParams):
     return cue, strategy, P.correct_side(cue, strategy)
 
 
+def observation_noise(key: jax.Array, config: WorldConfig) -> jax.Array:
+    """The sensor noise ``[24]`` an observation drawn with ``key`` adds (DESIGN §4)."""
+    # The noise passes a fusion fence (sensors.fusion_fence): without it XLA:CPU fused the
+    # draw into every robot.
+    return fusion_fence(config.sensors.noise_sigma * jax.random.normal(key, (N_OBS,)))
+
+
 def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
     """The 24 noisy readings of ``state``: distance[8], light[8], reward[8]; all 0 if parked."""
+    return observe_noisy(observation_noise(key, config), state, config)
+
+
+def observe_noisy(noise: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
+    """:func:`observe` with its noise ``[24]`` given (see :func:`observation_noise`)."""
     geo, s = _geometry(config), config.sensors
     r = config.robot.radius
     cue = take(state.cue_sides, state.pair)
@@ -101,9 +113,8 @@ def observe(key: jax.Array, state: EnvState, config: WorldConfig) -> jax.Array:
     reward = source_readings(
         state.pos, state.heading, take(sources, side), in_reward, r, s.light_d0, frames
     )
-    # The readings and the noise pass fusion fences (sensors.fusion_fence): without them
-    # XLA:CPU fused the ray cast into the concatenate and the noise draw into every robot.
-    noise = fusion_fence(s.noise_sigma * jax.random.normal(key, (N_OBS,)))
+    # The readings pass fusion fences (sensors.fusion_fence): without them XLA:CPU fused the
+    # ray cast into the concatenate.
     noisy = jnp.clip(jnp.concatenate([dist, light, reward]) + noise, 0.0, 1.0)
     parked = (state.phase == P.PARKED) | state.done
     return jnp.where(parked, 0.0, noisy).astype(jnp.float32)
@@ -153,6 +164,19 @@ def step(
     config: WorldConfig = DEFAULT_CONFIG,
 ) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, Any]]:
     """Apply one step's wheel speeds (m/s; NaN -> 0; clipped to ±v_max); see module doc."""
+    return step_noisy(observation_noise(key, config), state, action, params, config)
+
+
+def step_noisy(
+    noise: jax.Array,
+    state: EnvState,
+    action: jax.Array,
+    params: P.EnvParams,
+    config: WorldConfig = DEFAULT_CONFIG,
+) -> tuple[jax.Array, EnvState, jax.Array, jax.Array, dict[str, Any]]:
+    """:func:`step` with the next observation's noise ``[24]`` given (the noise
+    :func:`observation_noise` draws from the step key), so a rollout can draw a whole
+    lifetime's noise in one batched call instead of once per step."""
     geo = _geometry(config)
     cue, strategy, correct = _pair_values(state, params)
     phase = state.phase
@@ -225,7 +249,7 @@ def step(
     )
     # Once the lifetime is over the state is frozen (stepping on is harmless).
     new = jax.tree.map(lambda old, fresh: jnp.where(state.done, old, fresh), state, new)
-    obs = observe(key, new, config)
+    obs = observe_noisy(noise, new, config)
     info = {
         "t": state.t,
         "pair": state.pair,
@@ -272,3 +296,16 @@ def step_batch(
     """:func:`step` for B robots: state, action (B, 2), params batched; one key or B keys."""
     fn = lambda k, s, a, p: step(k, s, a, p, config)  # noqa: E731
     return jax.vmap(fn, in_axes=(_key_axis(key), 0, 0, 0))(key, state, action, params)
+
+
+def step_batch_noisy(
+    noise: jax.Array,
+    state: EnvState,
+    action: jax.Array,
+    params: P.EnvParams,
+    config: WorldConfig = DEFAULT_CONFIG,
+):
+    """:func:`step_noisy` for B robots: one noise ``[24]`` shared by all, or ``[B, 24]``."""
+    fn = lambda n, s, a, p: step_noisy(n, s, a, p, config)  # noqa: E731
+    axis = 0 if noise.ndim == 2 else None
+    return jax.vmap(fn, in_axes=(axis, 0, 0, 0))(noise, state, action, params)

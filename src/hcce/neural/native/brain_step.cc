@@ -46,7 +46,7 @@ struct Agent {
 
 struct Assembly {
   const float* consts;
-  const int32_t* cols;
+  const int16_t* cols;
   const int32_t* counts;
   float* weights;
   float* acts;
@@ -66,28 +66,35 @@ typedef float vf16 __attribute__((vector_size(64)));
 typedef int32_t vi4 __attribute__((vector_size(16)));
 typedef int32_t vi8 __attribute__((vector_size(32)));
 typedef int32_t vi16 __attribute__((vector_size(64)));
+typedef int16_t vs4 __attribute__((vector_size(8)));
+typedef int16_t vs8 __attribute__((vector_size(16)));
+typedef int16_t vs16 __attribute__((vector_size(32)));
 template <int V>
 struct Vectors;
 template <>
 struct Vectors<4> {
   using f = vf4;
   using i = vi4;
+  using s = vs4;
 };
 template <>
 struct Vectors<8> {
   using f = vf8;
   using i = vi8;
+  using s = vs8;
 };
 template <>
 struct Vectors<16> {
   using f = vf16;
   using i = vi16;
+  using s = vs16;
 };
 
 template <int V>
 struct Kernel {
   using vf = typename Vectors<V>::f;
   using vi = typename Vectors<V>::i;
+  using vs = typename Vectors<V>::s;
 
   static inline vf splat(float v) { return vf{} + v; }
   static inline vf vmax(vf a, vf b) { return a > b ? a : b; }
@@ -98,10 +105,10 @@ struct Kernel {
     std::memcpy(&v, p, sizeof(vf));
     return v;
   }
-  static inline vi loadi(const int32_t* p) {
-    vi v;
-    std::memcpy(&v, p, sizeof(vi));
-    return v;
+  static inline vi loadi(const int16_t* p) {
+    vs v;
+    std::memcpy(&v, p, sizeof(vs));
+    return __builtin_convertvector(v, vi);
   }
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
   static inline vf gather(const float* base, vi idx) {
@@ -181,6 +188,7 @@ struct Kernel {
     float* xs = s.xs.data();
     int64_t own = 0;   // offset of this agent's E outputs in `outputs`
     int64_t tile = 0;  // index of the agent's first tile in `counts`
+    int64_t slot = 0;  // start of the next tile and set's slots in consts, cols, weights
     for (const Agent& ag : agents) {
       const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
       const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
@@ -198,23 +206,25 @@ struct Kernel {
       own += ag.n_e;
 
       const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
-      const float* set_par = g.consts + ag.c_off + (tiles_e + tiles_i) * n_pre * V;
+      const float* set_par = g.consts + ag.c_off;
       const float* pop_par = set_par + 6 * kSetParams;
       for (int64_t t = 0; t < tiles_e + tiles_i; ++t, ++tile) {
         const int tgt = t < tiles_e ? 0 : 1;
-        const int64_t base = ag.w_off + t * n_pre * V;
         const int32_t* count = g.counts + 3 * tile;
+        int64_t block[3];  // where each set's slots start in the packed buffers
         vf h = {};
         for (int set = 0; set < 3; ++set) {
-          const int64_t first = set_start[set] * V, n = count[set];
-          const float* c = g.consts + ag.c_off + t * n_pre * V + first;
-          const float* w = g.weights + base + first;
-          const int32_t* col = g.cols + base + first;
+          const int64_t n = count[set], first = set_start[set] * V;
+          block[set] = slot;
+          const float* c = g.consts + slot;
+          const float* w = g.weights + slot;
+          const int16_t* col = g.cols + slot;
           for (int64_t k = 0; k < n; ++k) {
             const vf x = gather(pre, loadi(col + k * V));
             store(xs + first + k * V, x);
             h += load(c + k * V) * load(w + k * V) * x;
           }
+          slot += n * V;
         }
         const vf alpha = splat(pop_par[tgt * 3]), beta = splat(pop_par[tgt * 3 + 1]);
         const vf theta = splat(pop_par[tgt * 3 + 2]);
@@ -227,7 +237,7 @@ struct Kernel {
           const int64_t first = set_start[set] * V, n = count[set];
           const float* sp = set_par + (tgt * 3 + set) * kSetParams;
           if (n == 0 || sp[0] == 0.0f) continue;
-          float* w = g.weights + base + first;
+          float* w = g.weights + block[set];
           if (sp[6] != 0.0f)
             learn_set<true>(sp, y, xs + first, w, n);
           else
@@ -238,7 +248,7 @@ struct Kernel {
   }
 };
 
-ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S32> cols,
+ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
                          ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::F32> weights_in,
                          ffi::Buffer<ffi::F32> acts_in, ffi::Buffer<ffi::F32> sensors,
                          ffi::Buffer<ffi::F32> lesion, ffi::ResultBuffer<ffi::F32> weights_out,
@@ -304,7 +314,7 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S32> col
 XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceBrainStep, BrainStepImpl,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::Buffer<ffi::F32>>()
-                                  .Arg<ffi::Buffer<ffi::S32>>()
+                                  .Arg<ffi::Buffer<ffi::S16>>()
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()

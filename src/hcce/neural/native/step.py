@@ -54,19 +54,27 @@ def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
     for sensor in spec.sensors:
         out_offset[sensor.name], start = start, start + sensor.size
     agent_meta, link_meta = [], []
-    c_off = w_off = act_off = tiles = 0
+    w_off = act_off = tiles = 0
+    dense = sum(
+        (_tiles(a.n_e, vector) + _tiles(a.n_i, vector))
+        * vector
+        * (sum(spec.source_size(lk.source) for lk in spec.links_onto(a.name)) + a.n_e + a.n_i)
+        for a in spec.agents
+    )
+    c_off = dense  # the rule and population parameters follow the slots
     for agent in spec.agents:
         links = spec.links_onto(agent.name)
         n_a = sum(spec.source_size(lk.source) for lk in links)
         n_tiles = _tiles(agent.n_e, vector) + _tiles(agent.n_i, vector)
         n_pre = n_a + agent.n_e + agent.n_i
+        if n_pre > np.iinfo(np.int16).max:
+            raise ValueError(f"agent {agent.name!r}: {n_pre} presynaptic inputs (at most 32767)")
         agent_meta += [agent.n_e, agent.n_i, n_a, c_off, w_off, act_off, len(link_meta) // 2]
         agent_meta.append(len(links))
         for lk in links:
             link_meta += [out_offset[lk.source], spec.source_size(lk.source)]
-        block = n_tiles * vector * n_pre
-        c_off += block + 6 * 9 + 2 * 3
-        w_off += block
+        c_off += 6 * 9 + 2 * 3
+        w_off += n_tiles * vector * n_pre
         act_off += n_tiles * vector
         tiles += n_tiles
     return TileLayout(
@@ -76,9 +84,10 @@ def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
 
 @dataclass(frozen=True)
 class NativeParams:
-    consts: jax.Array  # [B, n_const] float32
-    cols: jax.Array  # [B, n_weights] int32: the presynaptic index of every slot
+    consts: jax.Array  # [B, n_const] float32: packed slots of C, then rule/population params
+    cols: jax.Array  # [B, n_weights] int16: the presynaptic index of every packed slot
     counts: jax.Array  # [B, 3 * n_tiles] int32: slots to read per tile and set
+    slots: jax.Array  # [B, n_weights] int32: where each dense tile slot is in the packed ones
     layout: TileLayout
     spec: NetworkSpec
 
@@ -89,7 +98,9 @@ class NativeState:
     acts: jax.Array  # [B, n_acts]
 
 
-jax.tree_util.register_dataclass(NativeParams, ["consts", "cols", "counts"], ["layout", "spec"])
+jax.tree_util.register_dataclass(
+    NativeParams, ["consts", "cols", "counts", "slots"], ["layout", "spec"]
+)
 jax.tree_util.register_dataclass(NativeState, ["weights", "acts"], [])
 
 
@@ -142,12 +153,13 @@ def _permute(rows: jax.Array, orders, cuts) -> jax.Array:
 def _agent_orders(nparams: NativeParams):
     """Per agent: its spec, meta and per-set row permutations (from ``cols``)."""
     layout = nparams.layout
+    dense_cols = unpack(nparams, nparams.cols).astype(jnp.int32)
     for index, agent in enumerate(nparams.spec.agents):
         meta = _agent_meta(layout, index)
         n_e, n_i, n_a, _, w_off = meta[:5]
         n_pre = n_a + n_e + n_i
         n_rows = (_tiles(n_e, layout.vector) + _tiles(n_i, layout.vector)) * layout.vector
-        block = nparams.cols[:, w_off : w_off + n_rows * n_pre]
+        block = dense_cols[:, w_off : w_off + n_rows * n_pre]
         cols = _from_tiles(block, n_rows, n_pre, layout.vector)
         cuts = _set_cuts(n_a, n_e, n_i)
         yield agent, meta, [cols[..., a:b] - a for a, b in cuts], cuts
@@ -162,7 +174,7 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
     if v not in (4, 8, 16):
         raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
     layout = tile_layout(spec, batch, v)
-    consts, cols, counts = [], [], []
+    consts, cols, counts, keep, rules = [], [], [], [], []
     for agent in spec.agents:
         p = params.agents[agent.name]
         rows = _padded_rows(p.coef, agent.n_e, agent.n_i, v).astype(jnp.float32)
@@ -173,20 +185,53 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
         index = jnp.concatenate([o + a for o, (a, _) in zip(orders, cuts, strict=True)], -1)
         sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
         pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
-        consts += [
-            _to_tiles(_permute(rows, orders, cuts), v),
+        consts.append(_to_tiles(_permute(rows, orders, cuts), v))
+        rules += [
             sets.reshape(batch, -1).astype(jnp.float32),
             pops.reshape(batch, -1).astype(jnp.float32),
         ]
         cols.append(_to_tiles(index, v))
         counts.append(tile_max.reshape(batch, -1).astype(jnp.int32))
+        # A slot is read iff its rank k within its row's set is below the tile's count.
+        rank = jnp.concatenate(
+            [jnp.broadcast_to(jnp.arange(b - a), rows[..., a:b].shape) for a, b in cuts], -1
+        )
+        limit = jnp.concatenate(
+            [
+                jnp.repeat(tile_max[..., s], v, axis=1)[..., None]
+                * jnp.ones((1, 1, b - a), jnp.int32)
+                for s, (a, b) in enumerate(cuts)
+            ],
+            -1,
+        )
+        keep.append(_to_tiles(rank < limit, v))
+    slots = _packing(jnp.concatenate(keep, axis=-1))
+    pack = lambda x: _pack(slots, jnp.concatenate(x, axis=-1))  # noqa: E731
     return NativeParams(
-        consts=jnp.concatenate(consts, axis=-1),
-        cols=jnp.concatenate(cols, axis=-1),
+        consts=jnp.concatenate([pack(consts), *rules], axis=-1),
+        cols=pack(cols).astype(jnp.int16),
         counts=jnp.concatenate(counts, axis=-1),
+        slots=slots,
         layout=layout,
         spec=spec,
     )
+
+
+def _packing(keep: jax.Array) -> jax.Array:
+    """Per assembly, a stable partition of the dense tile slots: the ones the kernel reads
+    (``keep``) first, in tile, set, slot, lane order, so it streams through them with no gaps."""
+    kept = jnp.cumsum(keep, axis=-1) - 1
+    rest = keep.sum(-1, keepdims=True) + jnp.cumsum(~keep, axis=-1) - 1
+    return jnp.where(keep, kept, rest).astype(jnp.int32)
+
+
+def _pack(slots: jax.Array, dense: jax.Array) -> jax.Array:
+    return jax.vmap(lambda d, x: jnp.zeros_like(x).at[d].set(x, unique_indices=True))(slots, dense)
+
+
+def unpack(nparams: NativeParams, packed: jax.Array) -> jax.Array:
+    """Packed slots ``[B, n_weights]`` (weights, cols) back in the dense tile order."""
+    return jnp.take_along_axis(packed, nparams.slots, axis=-1)
 
 
 def _padded_acts(acts: jax.Array, n: int, vector: int) -> jax.Array:
@@ -202,7 +247,7 @@ def to_native_state(nparams: NativeParams, state: NetworkState) -> NativeState:
         a_e, a_i = state.activations[agent.name]
         acts += [_padded_acts(a_e, agent.n_e, v), _padded_acts(a_i, agent.n_i, v)]
     return NativeState(
-        weights=jnp.concatenate(weights, axis=-1).astype(jnp.float32),
+        weights=_pack(nparams.slots, jnp.concatenate(weights, axis=-1).astype(jnp.float32)),
         acts=jnp.concatenate(acts, axis=-1).astype(jnp.float32),
     )
 
@@ -216,6 +261,7 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
     """The tile state back in the pure-JAX path's layout (for tests, measures, inspection)."""
     v = nparams.layout.vector
     activations, blocks = {}, {}
+    dense_weights = unpack(nparams, nstate.weights)
     for agent, meta, orders, cuts in _agent_orders(nparams):
         n_e, n_i, n_a, _, w_off, act_off = meta[:6]
         n_pre = n_a + n_e + n_i
@@ -224,7 +270,7 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
             nstate.acts[:, act_off : act_off + n_e],
             nstate.acts[:, act_off + rows_e : act_off + rows_e + n_i],
         )
-        flat = nstate.weights[:, w_off : w_off + (rows_e + rows_i) * n_pre]
+        flat = dense_weights[:, w_off : w_off + (rows_e + rows_i) * n_pre]
         permuted = _from_tiles(flat, rows_e + rows_i, n_pre, v)
         inverse = [jnp.argsort(o, axis=-1) for o in orders]
         rows = _permute(permuted, inverse, cuts)
