@@ -150,9 +150,11 @@ struct Kernel {
     return p * scale;
   }
 
-  // Plasticity of one set's first n slots of a tile (lanes = rows with activation y).
-  template <bool kTanh>
-    static inline void learn_set(const float* sp, vf y, const float* xs, float* w, int64_t n) {
+  // Plasticity of one set's first n slots of a tile (lanes = rows with activation y). kF: the
+  // rule has a soft-bounded term F (rules 4, 7, 9; the others skip it exactly: F = 0), kTanh:
+  // that term is the covariance tanh (rule 4).
+  template <bool kF, bool kTanh>
+  static inline void learn_set(const float* sp, vf y, const float* xs, float* w, int64_t n) {
     const float c0 = sp[1], c1 = sp[2], c2 = sp[3], c3 = sp[4], c4 = sp[5];
     const float s0_s = sp[6], s1 = sp[7], s2 = sp[8];
     const vf two_y_m1 = 2.0f * y - 1.0f;
@@ -163,10 +165,15 @@ struct Kernel {
     const vf eta = splat(sp[0]), s0 = splat(s0_s);
     for (int64_t k = 0; k < n; ++k) {
       const vf x = load(xs + k * V);
-      vf f = a_f * x + b_f;
-      if (kTanh) f += s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
       const vf w_old = load(w + k * V);
-      const vf dw = a_a * x + vmax(f, splat(0.0f)) + w_old * (a_b * x + b_b - vabs(f));
+      vf dw;
+      if (kF) {
+        vf f = a_f * x + b_f;
+        if (kTanh) f += s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
+        dw = a_a * x + vmax(f, splat(0.0f)) + w_old * (a_b * x + b_b - vabs(f));
+      } else {
+        dw = a_a * x + w_old * (a_b * x + b_b);
+      }
       store(w + k * V, vmin(vmax(w_old + eta * dw, splat(0.0f)), splat(1.0f)));
     }
   }
@@ -239,9 +246,11 @@ struct Kernel {
           if (n == 0 || sp[0] == 0.0f) continue;
           float* w = g.weights + block[set];
           if (sp[6] != 0.0f)
-            learn_set<true>(sp, y, xs + first, w, n);
+            learn_set<true, true>(sp, y, xs + first, w, n);
+          else if (sp[7] != 0.0f || sp[8] != 0.0f)
+            learn_set<true, false>(sp, y, xs + first, w, n);
           else
-            learn_set<false>(sp, y, xs + first, w, n);
+            learn_set<false, false>(sp, y, xs + first, w, n);
         }
       }
     }
