@@ -172,8 +172,11 @@ def resume(
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
     workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
     gpus_per_worker: float = typer.Option(0.0, min=0.0, help="ray: GPUs per actor (GPU nodes)"),
+    source: list[str] = typer.Option(
+        [], help="NAME=RUN_DIR: a source run moved since the run started (repeatable)"
+    ),
 ) -> None:
-    """Continue a killed run from its last complete epoch."""
+    """Continue a killed run from its last complete epoch (source runs: where it read them)."""
     from hcce import store
     from hcce.experiments.runner import run_experiment
     from hcce.progress import EpochProgress
@@ -182,10 +185,12 @@ def resume(
     if rundir.status == "finished":
         raise ValueError(f"{run_dir}: the run is finished; nothing to resume")
     config = run_dir / "config.toml"
-    epochs = int(rundir.info.get("meta", {}).get("epochs", 0)) or None
+    meta = rundir.info.get("meta", {})
+    epochs = int(meta.get("epochs", 0)) or None
+    sources = {**meta.get("source_dirs", {}), **_sources(source)}
     with EpochProgress(console, rundir.name, epochs or 0) as progress:
         champion = run_experiment(
-            config, run_dir, seed=rundir.seed, epochs=epochs, resume=True,
+            config, run_dir, seed=rundir.seed, epochs=epochs, resume=True, sources=sources,
             evaluation=backend, address=address, workers=workers,
             gpus_per_worker=gpus_per_worker,
             on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),

@@ -66,3 +66,24 @@ def test_frozen_species_missing_from_the_source(tmp_path: Path) -> None:
     message = "frozen species 'light->A' is missing from run 's1'"
     with pytest.raises(ValueError, match=message):
         run_experiment(write(tmp_path, "s2", STAGE_2), tmp_path / "runs" / "s2")
+
+
+def test_resume_reads_source_runs_where_the_run_did(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from hcce.cli import app
+    from hcce.experiments.runner import run_experiment
+
+    first = tmp_path / "elsewhere" / "first"  # not the sibling the default would look for
+    run_experiment(write(tmp_path, "s1", STAGE_1.replace("epochs = 2", "epochs = 1")), first)
+    out = tmp_path / "runs" / "s2"
+
+    def stop(*_args, **_kwargs):
+        raise KeyboardInterrupt  # as if killed after the first epoch
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(write(tmp_path, "s2", STAGE_2), out, sources={"s1": first}, on_epoch=stop)
+    assert store.RunDir.open(out).status != "finished"
+    result = CliRunner().invoke(app, ["resume", str(out)])
+    assert result.exit_code == 0, result.output
+    assert store.RunDir.open(out).status == "finished"

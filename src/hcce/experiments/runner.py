@@ -65,11 +65,13 @@ def load_source(name: str, path: Path) -> Source:
     return Source(name=name, populations=pops, fitness=fitness, members=members, champion=champion)
 
 
+def source_dirs(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict[str, Path]:
+    """Each source run's directory: given, else the sibling of ``out`` named after it."""
+    return {name: Path(given.get(name, out.parent / name)) for name in sorted(source_runs(exp))}
+
+
 def resolve_sources(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict:
-    return {
-        name: load_source(name, Path(given.get(name, out.parent / name)))
-        for name in sorted(source_runs(exp))
-    }
+    return {name: load_source(name, path) for name, path in source_dirs(exp, out, given).items()}
 
 
 @dataclass(frozen=True)
@@ -131,6 +133,10 @@ def run_experiment(
         "command": command,
         "epochs": n_epochs,
         "sources": sorted(source_runs(exp)),
+        # where they were read from, so `hcce resume` finds them again
+        "source_dirs": {
+            n: str(p.resolve()) for n, p in source_dirs(exp, out, sources or {}).items()
+        },
         "source_species": present,
     }
     start = time.perf_counter()

@@ -1,30 +1,31 @@
 // hcce native CPU kernel: one synchronous network step with plasticity (DESIGN §3.1-§3.2) for
 // B assemblies, one assembly at a time per thread, each target row's *live* synapses only.
 //
-// The rows of an agent (E targets, then I targets) come in tiles of V rows, one row per SIMD
-// lane, so the drive, the activation and the rule's per-row coefficients are vectors over
-// rows. Per assembly b every buffer is a contiguous slice [b][item]:
-//   consts : per agent, per tile, per synapse set (afferent, E, I) a block [n_src][V] of
-//            folded constants C (sign * gain * mask / count): lane l's column k holds row l's
-//            k-th *live* synapse of the set (ascending), dead ones after it; then per set
-//            9 values (eta, c0..c4, s0..s2); then per population alpha, beta, theta;
-//   cols   : int32, the same blocks: which presynaptic index each slot reads;
-//   counts : int32 [n_tiles][3], per tile and set the largest live count of its rows: the
-//            kernel reads slots k < count only;
-//   weights: W in the same blocks, updated in place;
-//   acts   : per agent a_E then a_I, each padded to a multiple of V rows;
+// The rows of an agent (E targets, then I targets) come in tiles of V rows (V = 4, 8 or 16,
+// a runtime attribute), one row per SIMD lane, so the drive, the activation and the rule's
+// per-row coefficients are vectors over rows. For every tile and synapse set (afferent, E, I)
+// slot k of lane l is row l's k-th live synapse of the set (ascending columns); the kernel
+// reads the first `count` slots, count = the largest live count of the tile's rows. A shorter
+// row's extra slots hold absent synapses (C = 0): they add nothing to the drive, and their
+// weights, which learn like any other, are never read (an absent synapse cannot change an
+// activation). Per assembly b every buffer is a contiguous slice [b][item]:
+//   consts : the C values (sign * gain * mask / count) of the slots read, packed tile by tile,
+//            set by set, [count][V] each, then the slots not read; then per agent per set 9
+//            values (eta, c0..c4, s0..s2) and per population alpha, beta, theta (at c_off);
+//   cols   : int16, the same packed slots: which presynaptic index each reads;
+//   counts : int32 [n_tiles][3], count per tile and set;
+//   weights: W in the same packed slots, updated in place;
+//   acts   : per agent a_E then a_I, each padded to whole tiles;
 //   sensors: the readings; lesion: one value per agent (1 = silenced).
-// Within the first `count` slots a row with fewer live synapses holds dead ones (C = 0):
-// they add nothing to the drive, and their weights, which learn like any other, are never
-// read by anything (a masked-out synapse cannot change an activation).
+// hcce.neural.native.step builds these buffers (and documents the packing).
 //
 // A row's columns are the agent's afferent terminals (links concatenated), then its E, then
 // its I neurons. With y fixed per row every term of the rule's coefficient form
 // (hcce.neural.rules) is affine in x except the covariance tanh:
 //   F = aF x + bF + s0 tanh(4 (1 - |x - y|) - 2),  A = c0 y x + F+,  B = aB x + bB - |F|,
 //   w <- clip(w + eta (A + w B), 0, 1).
-// A set's selectors are the same for all rows of a tile, so the tanh is computed only for the
-// covariance rule and a set with eta = 0 is skipped.
+// A set's rule is the same for all rows of a tile, so the tanh is computed only for the
+// covariance rule, F only for the rules that have it, and a set with eta = 0 is skipped.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>

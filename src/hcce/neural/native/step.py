@@ -1,16 +1,18 @@
-"""The native brain step as JAX functions: tile layout, FFI call, conversions.
+"""The native brain step as JAX functions: tile layout, packing, FFI call, conversions.
 
 One assembly per buffer row: every buffer is ``[B, items]``. An agent's target rows (E, then
 I) are padded to tiles of V rows (the kernel's vector width, one row per SIMD lane). Per
-agent, per tile and per synapse set (afferent, E, I columns), ``consts`` holds a block
-``[n_src][V]`` of folded constants C where lane l's slot k is row l's k-th live synapse
-(C != 0) of the set, live ones first in ascending column order; ``cols`` the presynaptic
-index of every slot and ``weights`` W in the same blocks; then per agent 9 values per synapse
-set (eta, five rule coefficients, three selectors) and alpha, beta, theta of E and I.
-``counts`` holds, per tile and set, the largest live count of the tile's rows: the kernel
-reads only those slots. ``acts`` holds a_E then a_I per agent, each padded to whole tiles.
-The same model as ``hcce.neural.network``: a test proves the two agree with each other and
-with the reference.
+agent, per tile and per synapse set (afferent, E, I columns), a dense block ``[n_src][V]``
+holds in lane l's slot k row l's k-th live synapse (C != 0) of the set, live ones first in
+ascending column order: its folded constant C, its presynaptic index (``cols``) and its
+weight W. ``counts`` holds, per tile and set, the largest live count of the tile's rows: the
+kernel reads only those slots. Those slots are *packed* first, tile by tile and set by set,
+the others after them (``slots`` maps each dense slot to its packed place), so the kernel
+streams through what it reads with no gaps. ``consts`` then holds per agent 9 values per
+synapse set (eta, five rule coefficients, three selectors) and alpha, beta, theta of E and I;
+``acts`` holds a_E then a_I per agent, each padded to whole tiles. The packing is computed
+once per lifetime, inside the jitted rollout. The same model as ``hcce.neural.network``: a
+test proves the two agree with each other and with the reference.
 """
 
 from __future__ import annotations
@@ -192,19 +194,7 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
         ]
         cols.append(_to_tiles(index, v))
         counts.append(tile_max.reshape(batch, -1).astype(jnp.int32))
-        # A slot is read iff its rank k within its row's set is below the tile's count.
-        rank = jnp.concatenate(
-            [jnp.broadcast_to(jnp.arange(b - a), rows[..., a:b].shape) for a, b in cuts], -1
-        )
-        limit = jnp.concatenate(
-            [
-                jnp.repeat(tile_max[..., s], v, axis=1)[..., None]
-                * jnp.ones((1, 1, b - a), jnp.int32)
-                for s, (a, b) in enumerate(cuts)
-            ],
-            -1,
-        )
-        keep.append(_to_tiles(rank < limit, v))
+        keep.append(_to_tiles(_read_slots(tile_max, cuts, v), v))
     slots = _packing(jnp.concatenate(keep, axis=-1))
     pack = lambda x: _pack(slots, jnp.concatenate(x, axis=-1))  # noqa: E731
     return NativeParams(
@@ -215,6 +205,14 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
         layout=layout,
         spec=spec,
     )
+
+
+def _read_slots(tile_max: jax.Array, cuts, vector: int) -> jax.Array:
+    """``[B, rows, n_pre]``: True where a slot's rank within its row's set is below its tile's
+    count (``tile_max [B, tiles, 3]``), i.e. where the kernel reads."""
+    per_row = jnp.repeat(tile_max, vector, axis=1)  # [B, rows, 3]
+    parts = [jnp.arange(b - a) < per_row[..., s, None] for s, (a, b) in enumerate(cuts)]
+    return jnp.concatenate(parts, axis=-1)
 
 
 def _packing(keep: jax.Array) -> jax.Array:
