@@ -27,3 +27,12 @@ def test_bad_option_value() -> None:
     result = runner.invoke(app, ["bench", "network", "--host-devices", "0"])
     assert result.exit_code == 2
     assert "Traceback" not in result.output
+
+
+def test_error_text_in_brackets_prints_as_written(tmp_path) -> None:
+    path = tmp_path / "bare.toml"
+    path.write_text('format_version = 1\nname = "bare"\n[model]\nmotor = "SC"\n')
+    result = runner.invoke(app, ["validate", str(path)])
+    assert result.exit_code == 2
+    assert "needs an [agents.NAME] table" in result.output  # not swallowed as markup
+    assert "Traceback" not in result.output

@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+import rich.markup
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -40,7 +41,8 @@ BENCHMARKS = {
 
 
 def _fail(message: str) -> typer.Exit:
-    errors.print(f"[red]error:[/] {message}", highlight=False, soft_wrap=True)
+    # The message is text, not markup: "[species.X]" in it must print as written.
+    errors.print(f"[red]error:[/] {rich.markup.escape(message)}", highlight=False, soft_wrap=True)
     return typer.Exit(2)
 
 
