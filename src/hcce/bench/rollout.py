@@ -86,8 +86,15 @@ def matmul_peak(n: int) -> float:
 
 
 def streaming_ceiling(n_synapses: int, batch: int) -> float:
-    """Synapse-updates/s of ``w <- clip(w + eta x y, 0, 1)``, one fused jitted pass."""
-    w = jnp.full((batch, n_synapses), 0.5, jnp.float32)
+    """Synapse-updates/s of ``w <- clip(w + eta x y, 0, 1)``, one fused jitted pass, the batch
+    split over the host devices as the rollout is (so both are measured on the same cores)."""
+    from jax.sharding import Mesh, NamedSharding
+    from jax.sharding import PartitionSpec as P
+
+    from hcce.brain.rollout import split_devices
+
+    mesh = Mesh(jax.local_devices()[: split_devices(batch, 1)], ("d",))
+    w = jax.device_put(jnp.full((batch, n_synapses), 0.5, jnp.float32), NamedSharding(mesh, P("d")))
     x = jnp.linspace(0, 1, n_synapses, dtype=jnp.float32)
     update = jax.jit(lambda w: jnp.clip(w + 0.01 * x * 0.5, 0.0, 1.0))
     seconds = best_time(lambda: update(w), repeats=5, warmup=True)
