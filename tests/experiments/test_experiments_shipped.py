@@ -1,0 +1,28 @@
+"""The champions shipped in the package still do what they were evolved for, on fresh
+lifetimes (replay seeds no epoch used): a regression test of the whole closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hcce import store
+from hcce.experiments import replay as rp
+
+
+def test_shipped_champions_are_listed() -> None:
+    assert {"motor", "wm-ss"} <= set(store.shipped_champions())
+
+
+def test_motor_champion_reaches_an_arm_in_every_pair() -> None:
+    result = rp.replay(rp.load("motor"), "any", lifetimes=3, seed=11, trace=False)
+    assert np.all(result.measures["correct_pairs"] == 1.0)  # `any`: every arm is rewarded
+    assert np.all(result.measures["bumps"] == 0)
+
+
+def test_wm_ss_champion_answers_every_pair_from_memory() -> None:
+    champ = rp.load("wm-ss")
+    same = rp.replay(champ, "ss", lifetimes=3, seed=12, trace=False)
+    assert same.trial_correct.all()  # issue 7, stage 1: >= 95% of pairs (here all)
+    assert np.all(same.measures["E_wm"] > 0.5)  # random assemblies: ~0.0004
+    other = rp.replay(champ, "os", lifetimes=3, seed=12, trace=False)
+    assert not other.trial_correct.any()  # under OS rewards it keeps its inborn answer
