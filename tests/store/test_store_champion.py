@@ -76,8 +76,9 @@ def test_run_champion_from_the_engine(tmp_path) -> None:
 
 def test_shipped_champions_by_name(tmp_path, rng, monkeypatch) -> None:
     real = champion_mod._package_dir()
-    assert real.joinpath("README.md").is_file()  # the folder exists, ships no fake champion
-    assert store.shipped_champions() == []
+    assert real.joinpath("README.md").is_file()
+    for name in store.shipped_champions():  # each shipped champion is a real, verified file
+        assert load_champion(name).genomes
     save_champion(tmp_path / "wm-ss.npz", _genomes(rng), MODEL, seed=2, experiment="wm-ss")
     monkeypatch.setattr(champion_mod, "_package_dir", lambda: tmp_path)
     assert store.shipped_champions() == ["wm-ss"]
