@@ -8,7 +8,7 @@ where it could be built, the JAX step on GPUs and wherever it could not.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import jax
@@ -71,10 +71,6 @@ def resolve_backend(name: str = "auto") -> str:
 def brain_ops(name: str, threads: int | None = None) -> BrainOps:
     """The backend's functions; ``threads``: the native kernel's threads (None: all cores)."""
     if name == "native" and threads is not None:
-        return BrainOps(
-            prepare=NATIVE_OPS.prepare,
-            init=NATIVE_OPS.init,
-            step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads),
-            excitatory_many=NATIVE_OPS.excitatory_many,
-        )
+        step = lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads)  # noqa: E731
+        return replace(NATIVE_OPS, step=step)
     return {"jax": JAX_OPS, "native": NATIVE_OPS}[name]

@@ -22,7 +22,6 @@ device.
 from __future__ import annotations
 
 import functools
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import partial
@@ -34,6 +33,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from hcce.brain.backend import brain_ops, read_out
+from hcce.neural.native.step import available_cores
 from hcce.neural.params import NetworkParams
 from hcce.world.config import WorldConfig
 from hcce.world.env import observation_noise, reset_batch, step_batch_noisy
@@ -142,10 +142,6 @@ def lifetimes_jit(params, keys, schedule, lesion, config, reducer=None, trace=Fa
     return lifetimes(params, keys, schedule, lesion, config, reducer, trace)
 
 
-def _cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
 def split_devices(batch: int, groups: int, devices: int | None = None) -> int:
     """How many local devices a batch of ``batch`` assemblies in ``groups`` key groups can be
     split over evenly (1: run on one device)."""
@@ -160,7 +156,7 @@ def split_devices(batch: int, groups: int, devices: int | None = None) -> int:
 @functools.lru_cache(maxsize=32)
 def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bool):
     mesh = Mesh(jax.local_devices()[:n], ("d",))
-    threads = config.threads or max(1, _cores() // n)
+    threads = config.threads or max(1, available_cores() // n)
     local = replace(config, threads=threads)
 
     def run(params, keys, schedule, lesion):

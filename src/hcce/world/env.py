@@ -294,8 +294,9 @@ def step_batch(
     config: WorldConfig = DEFAULT_CONFIG,
 ):
     """:func:`step` for B robots: state, action (B, 2), params batched; one key or B keys."""
-    fn = lambda k, s, a, p: step(k, s, a, p, config)  # noqa: E731
-    return jax.vmap(fn, in_axes=(_key_axis(key), 0, 0, 0))(key, state, action, params)
+    draw = lambda k: observation_noise(k, config)  # noqa: E731
+    noise = draw(key) if _key_axis(key) is None else jax.vmap(draw)(key)
+    return step_batch_noisy(noise, state, action, params, config)
 
 
 def step_batch_noisy(

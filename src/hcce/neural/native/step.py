@@ -278,11 +278,17 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
     return NetworkState(activations=activations, weights=blocks)
 
 
+def available_cores() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 def default_threads() -> int:
+    """Kernel threads: ``HCCE_THREADS``, else one per available core."""
     env = os.environ.get("HCCE_THREADS")
     if env:
         return max(1, int(env))
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return available_cores()
 
 
 def native_step(
