@@ -4,6 +4,8 @@ splitting the batch over host devices changes no number."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,7 +13,14 @@ import pytest
 from brain_cases import SPEC, WORLD, genomes, inputs
 
 from hcce.brain.backend import resolve_backend
-from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit, run_lifetimes, split_devices
+from hcce.brain.rollout import (
+    Reducer,
+    RolloutConfig,
+    device_threads,
+    lifetimes_jit,
+    run_lifetimes,
+    split_devices,
+)
 from hcce.neural import native
 from hcce.neural.params import build_params
 from hcce.world.protocol import PARKED
@@ -109,3 +118,12 @@ def test_split_over_host_devices_changes_nothing(backend, groups) -> None:
     for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(two), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert np.asarray(one[1][0]["pos"]).std(axis=1).max() > 0  # the robots differ
+
+
+def test_device_threads_share_hcce_threads_over_devices(monkeypatch) -> None:
+    # A Ray actor limits its kernel threads with HCCE_THREADS; split over host devices, the
+    # rollout must share that number out, not the machine's cores.
+    config = RolloutConfig(world=WORLD, backend="native")
+    monkeypatch.setenv("HCCE_THREADS", "6")
+    assert [device_threads(config, n) for n in (1, 2, 4, 8)] == [6, 3, 1, 1]
+    assert device_threads(replace(config, threads=5), 2) == 5  # an explicit count wins

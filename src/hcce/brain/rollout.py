@@ -33,7 +33,7 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from hcce.brain.backend import brain_ops, read_out
-from hcce.neural.native.step import available_cores
+from hcce.neural.native.step import default_threads
 from hcce.neural.params import NetworkParams
 from hcce.world.config import WorldConfig
 from hcce.world.env import observation_noise, reset_batch, step_batch_noisy
@@ -153,11 +153,16 @@ def split_devices(batch: int, groups: int, devices: int | None = None) -> int:
     return 1
 
 
+def device_threads(config: RolloutConfig, devices: int) -> int:
+    """Kernel threads for each of ``devices`` devices: ``config.threads`` if set, else the
+    process's (``HCCE_THREADS``, a Ray actor's CPUs, or its cores) shared out, at least one."""
+    return config.threads or max(1, default_threads() // devices)
+
+
 @functools.lru_cache(maxsize=32)
 def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bool):
     mesh = Mesh(jax.local_devices()[:n], ("d",))
-    threads = config.threads or max(1, available_cores() // n)
-    local = replace(config, threads=threads)
+    local = replace(config, threads=device_threads(config, n))
 
     def run(params, keys, schedule, lesion):
         return lifetimes(params, keys, schedule, lesion, local, reducer, trace)
