@@ -135,11 +135,24 @@ def _from_tiles(flat: jax.Array, rows: int, n: int, vector: int) -> jax.Array:
     return flat.reshape(b, rows // vector, n, vector).transpose(0, 1, 3, 2).reshape(b, rows, n)
 
 
+def _inverse(perm: jax.Array) -> jax.Array:
+    """The inverse of permutations along the last axis, by one scatter (O(n), no sort)."""
+    index = jnp.broadcast_to(jnp.arange(perm.shape[-1], dtype=jnp.int32), perm.shape)
+    return jnp.put_along_axis(jnp.zeros_like(index), perm, index, axis=-1, inplace=False)
+
+
+def _stable_partition(keep: jax.Array) -> jax.Array:
+    """Where each element goes when the ``keep`` ones move first, both groups in order."""
+    kept = jnp.cumsum(keep, axis=-1) - 1
+    rest = keep.sum(-1, keepdims=True) + jnp.cumsum(~keep, axis=-1) - 1
+    return jnp.where(keep, kept, rest).astype(jnp.int32)
+
+
 def _orders(rows: jax.Array, cuts) -> list[jax.Array]:
-    """Per set, each row's permutation putting its live columns first, ascending."""
-    return [
-        jnp.argsort(rows[..., a:b] == 0, axis=-1, stable=True).astype(jnp.int32) for a, b in cuts
-    ]
+    """Per set, each row's permutation putting its live columns first, ascending: a stable
+    partition by cumulative sums (a stable argsort did the same and was ~14% of a two-trial
+    rollout on XLA:CPU)."""
+    return [_inverse(_stable_partition(rows[..., a:b] != 0)) for a, b in cuts]
 
 
 def _permute(rows: jax.Array, orders, cuts) -> jax.Array:
@@ -218,9 +231,7 @@ def _read_slots(tile_max: jax.Array, cuts, vector: int) -> jax.Array:
 def _packing(keep: jax.Array) -> jax.Array:
     """Per assembly, a stable partition of the dense tile slots: the ones the kernel reads
     (``keep``) first, in tile, set, slot, lane order, so it streams through them with no gaps."""
-    kept = jnp.cumsum(keep, axis=-1) - 1
-    rest = keep.sum(-1, keepdims=True) + jnp.cumsum(~keep, axis=-1) - 1
-    return jnp.where(keep, kept, rest).astype(jnp.int32)
+    return _stable_partition(keep)
 
 
 def _pack(slots: jax.Array, dense: jax.Array) -> jax.Array:
@@ -270,7 +281,7 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
         )
         flat = dense_weights[:, w_off : w_off + (rows_e + rows_i) * n_pre]
         permuted = _from_tiles(flat, rows_e + rows_i, n_pre, v)
-        inverse = [jnp.argsort(o, axis=-1) for o in orders]
+        inverse = [_inverse(o) for o in orders]
         rows = _permute(permuted, inverse, cuts)
         blocks[agent.name] = tuple(
             rows[:, r0:r1, a:b] for r0, r1 in ((0, n_e), (rows_e, rows_e + n_i)) for a, b in cuts
