@@ -352,15 +352,21 @@ def report(
     lifetimes: int = typer.Option(10, min=1, help="fresh lifetimes per task for the replays"),
     seed: int = typer.Option(0, help="seed of the replay lifetimes"),
     brain: str = typer.Option("auto", help="brain step: auto, jax or native (C++ kernel)"),
+    figures: Path = typer.Option(
+        None, help="also write the fitness and measure curves as fitness.png, measures.png here"
+    ),
 ) -> None:
     """Write one self-contained HTML report of a run: species, fitness, champion, trials."""
-    from hcce.viz.report import write_report
+    from hcce.viz.report import write_evolution_figures, write_report
 
     def warn(text: str) -> None:
         errors.print(f"[yellow]note:[/] {text}", highlight=False, soft_wrap=True)
 
     path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=warn)
     console.print(f"report: {path}")
+    if figures is not None:
+        written = write_evolution_figures(run_dir, figures)
+        console.print(f"figures: {', '.join(map(str, written))}")
 
 
 @app.command()

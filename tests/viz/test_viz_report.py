@@ -195,3 +195,26 @@ def test_demo_ends_with_the_report_of_its_redesign_run(
     assert result.exit_code == 0, result.output
     assert f"report: {redesign / 'report.html'}" in result.output.replace("\n", "")
     assert 'data-species="H"' in (redesign / "report.html").read_text()
+
+
+def test_cli_report_writes_the_evolution_figures(runs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "figs"
+    args = ["report", str(runs / "v1"), "--out", str(tmp_path / "r.html"), "--lifetimes", "1"]
+    result = CliRunner().invoke(app, [*args, "--brain", "jax", "--figures", str(out)])
+    assert result.exit_code == 0, result.output
+    import matplotlib.image as mpimg
+
+    for name in ("fitness.png", "measures.png"):
+        pixels = mpimg.imread(out / name)
+        assert pixels.shape[0] > 100 and pixels.shape[1] > 100
+        assert pixels[..., :3].std() > 0.05  # curves and axes, not a blank canvas
+    assert sorted(p.name for p in out.iterdir()) == ["fitness.png", "measures.png"]
+
+
+def test_cli_report_figures_of_a_run_without_epochs_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "v1"
+    with store.RunDir.create(path, STAGE_1, "v1", seed=0):
+        pass
+    result = CliRunner().invoke(app, ["report", str(path), "--figures", str(tmp_path / "f")])
+    assert result.exit_code == 2
+    assert "no epoch has finished yet" in result.output and "Traceback" not in result.output

@@ -337,6 +337,29 @@ def build_report(
     return h.page(f"hcce report: {name}", head + "".join(sections)), notes
 
 
+def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Path]:
+    """The report's fitness and best-assembly measure curves as ``fitness.png`` and
+    ``measures.png`` in ``out_dir`` (for docs, e.g. docs/reproduction.md); returns the paths."""
+    from hcce.viz.fitness import fitness_figure, measures_figure, read_fitness, read_measures
+
+    r = _Run(Path(run_dir))
+    if r.metrics is None or not len(r.metrics.epochs()["epoch"]):
+        raise ValueError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {"fitness.png": fitness_figure(read_fitness(r.metrics), _tree_order(r))}
+    measures = read_measures(r.metrics)
+    if measures:
+        figures["measures.png"] = measures_figure(measures)
+    paths = []
+    for name, fig in figures.items():
+        tmp = out / f".{name}.tmp"
+        fig.savefig(tmp, format="png", dpi=110)
+        tmp.replace(out / name)
+        paths.append(out / name)
+    return paths
+
+
 def write_report(
     run_dir: str | Path,
     out_html: str | Path | None = None,
