@@ -177,6 +177,9 @@ def resume(
     source: list[str] = typer.Option(
         [], help="NAME=RUN_DIR: a source run moved since the run started (repeatable)"
     ),
+    epochs: int = typer.Option(
+        None, min=1, help="run until this many epochs in all (default: the run's own target)"
+    ),
 ) -> None:
     """Continue a killed run from its last complete epoch (source runs: where it read them)."""
     from hcce import store
@@ -188,7 +191,12 @@ def resume(
         raise ValueError(f"{run_dir}: the run is finished; nothing to resume")
     config = run_dir / "config.toml"
     meta = rundir.info.get("meta", {})
-    epochs = int(meta.get("epochs", 0)) or None
+    done = rundir.latest_checkpoint() or 0
+    if epochs is not None and epochs < done:  # before anything starts or is written
+        raise ValueError(
+            f"{run_dir}: {done} epochs are complete already; --epochs {epochs} is fewer"
+        )
+    epochs = epochs or int(meta.get("epochs", 0)) or None
     sources = {**meta.get("source_dirs", {}), **_sources(source)}
     with EpochProgress(console, rundir.name, epochs or 0) as progress:
         champion = run_experiment(

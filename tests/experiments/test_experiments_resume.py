@@ -87,3 +87,35 @@ def test_resume_reads_source_runs_where_the_run_did(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["resume", str(out)])
     assert result.exit_code == 0, result.output
     assert store.RunDir.open(out).status == "finished"
+
+
+def test_resume_with_more_epochs_equals_a_longer_run(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from hcce.cli import app
+    from hcce.experiments.runner import run_experiment
+
+    path = write(tmp_path, "s1", STAGE_1)  # its own target: 2 epochs
+    clean, short = tmp_path / "clean", tmp_path / "short"
+    run_experiment(path, clean, epochs=3)
+    calls = []
+
+    def stop_after_two(*_args, **_kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # killed with 2 epochs complete, before the champion
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(path, short, on_epoch=stop_after_two)
+    fewer = CliRunner().invoke(app, ["resume", str(short), "--epochs", "1"])
+    assert fewer.exit_code == 2 and "2 epochs are complete already" in fewer.output
+    untouched = store.RunDir.open(short)
+    assert untouched.status != "finished" and not untouched.info.get("resumes")  # nothing written
+    result = CliRunner().invoke(app, ["resume", str(short), "--epochs", "3"])
+    assert result.exit_code == 0, result.output
+    run = store.RunDir.open(short)
+    assert run.status == "finished" and run.info["meta"]["epochs"] == 3
+    a, b = store.RunDir.open(clean).load_latest(), run.load_latest()
+    assert a.epoch == b.epoch == 3
+    for name, array in a.arrays.items():
+        assert np.array_equal(array, b.arrays[name], equal_nan=True), name

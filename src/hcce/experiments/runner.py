@@ -155,6 +155,8 @@ def run_experiment(
                      "jax": _jax_info(), **evaluate.describe()},
         ) as run,
     ):  # fmt: skip
+        if resume and (run.info.get("meta") or {}).get("epochs") != n_epochs:
+            run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
         state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch)
         champion = coevo.select_champion(setup.engine, state, evaluate)
         path = store.save_coevo_champion(

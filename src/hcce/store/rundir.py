@@ -290,6 +290,16 @@ class RunDir:
     def _write_info(self) -> None:
         atomic.write_json(self.path / RUN_JSON, self.info)
 
+    def set_target_epochs(self, epochs: int) -> None:
+        """Record a new epoch target of an unfinished run (``hcce resume --epochs``), so later
+        resumes keep it; refuses one below the epochs already complete."""
+        self._check_writable()
+        done = self.latest_checkpoint() or 0
+        if epochs < done:
+            raise fail(self.path, f"{done} epochs are complete already; --epochs {epochs} is fewer")
+        self.info.setdefault("meta", {})["epochs"] = int(epochs)
+        self._write_info()
+
     def metrics(self) -> Metrics:
         """The metrics database (writable for a writer, read-only otherwise)."""
         if self._metrics is None:
