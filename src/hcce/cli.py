@@ -180,22 +180,33 @@ def resume(
     epochs: int = typer.Option(
         None, min=1, help="run until this many epochs in all (default: the run's own target)"
     ),
+    out: Path = typer.Option(
+        None, help="continue in this new directory instead (a copy; RUN is left as it is)"
+    ),
 ) -> None:
-    """Continue a killed run from its last complete epoch (source runs: where it read them)."""
+    """Continue a killed run from its last complete epoch (source runs: where it read them).
+    With --out, continue a copy of it, finished or not, e.g. for more epochs."""
     from hcce import store
     from hcce.experiments.runner import run_experiment
     from hcce.progress import EpochProgress
 
     rundir = store.RunDir.open(run_dir)
-    if rundir.status == "finished":
-        raise ValueError(f"{run_dir}: the run is finished; nothing to resume")
-    config = run_dir / "config.toml"
-    meta = rundir.info.get("meta", {})
+    if rundir.status == "finished" and out is None:
+        raise ValueError(
+            f"{run_dir}: the run is finished; nothing to resume (to go on past it, continue a "
+            "copy: --out NEW --epochs N)"
+        )
     done = rundir.latest_checkpoint() or 0
     if epochs is not None and epochs < done:  # before anything starts or is written
         raise ValueError(
             f"{run_dir}: {done} epochs are complete already; --epochs {epochs} is fewer"
         )
+    if out is not None:
+        store.RunDir.fork(run_dir, out)
+        run_dir, rundir = out, store.RunDir.open(out)
+        console.print(f"continuing a copy of the run from epoch {done} in {out}")
+    config = run_dir / "config.toml"
+    meta = rundir.info.get("meta", {})
     epochs = epochs or int(meta.get("epochs", 0)) or None
     sources = {**meta.get("source_dirs", {}), **_sources(source)}
     with EpochProgress(console, rundir.name, epochs or 0) as progress:

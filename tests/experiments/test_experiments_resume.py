@@ -119,3 +119,37 @@ def test_resume_with_more_epochs_equals_a_longer_run(tmp_path: Path) -> None:
     assert a.epoch == b.epoch == 3
     for name, array in a.arrays.items():
         assert np.array_equal(array, b.arrays[name], equal_nan=True), name
+
+
+def test_a_finished_run_goes_on_in_a_copy(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from hcce.cli import app
+    from hcce.experiments.runner import run_experiment
+
+    path = write(tmp_path, "s1", STAGE_1)  # its own target: 2 epochs
+    longer, done = tmp_path / "longer", tmp_path / "done"
+    run_experiment(path, longer, epochs=3)
+    run_experiment(path, done)
+    champion = (done / "champion.npz").read_bytes()
+    refused = CliRunner().invoke(app, ["resume", str(done)])
+    assert refused.exit_code == 2 and "--out NEW --epochs N" in refused.output
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("mine")
+    busy = CliRunner().invoke(app, ["resume", str(done), "--out", str(tmp_path / "full")])
+    assert busy.exit_code == 2 and "not empty" in busy.output
+    assert (tmp_path / "full" / "x").read_text() == "mine"
+    cont = tmp_path / "cont"
+    result = CliRunner().invoke(app, ["resume", str(done), "--out", str(cont), "--epochs", "3"])
+    assert result.exit_code == 0, result.output
+    original = store.RunDir.open(done)  # left as it was
+    assert original.status == "finished" and original.latest_checkpoint() == 2
+    assert (done / "champion.npz").read_bytes() == champion
+    copy = store.RunDir.open(cont)
+    assert copy.status == "finished" and copy.info["forked_from"]["epoch"] == 2
+    assert copy.info["meta"]["epochs"] == 3
+    a, b = store.RunDir.open(longer).load_latest(), copy.load_latest()
+    assert a.epoch == b.epoch == 3
+    for name, array in a.arrays.items():
+        assert np.array_equal(array, b.arrays[name], equal_nan=True), name
+    assert len(copy.metrics().epochs()["epoch"]) == 3  # the copied epochs and the new one

@@ -160,6 +160,56 @@ class RunDir:
         return run
 
     @classmethod
+    def fork(cls, source: str | Path, path: str | Path) -> None:
+        """Copy run ``source`` (finished or not, but not being written) into the new directory
+        ``path`` as an unfinished run that goes on from its last complete epoch: config,
+        checkpoints and metrics are copied, the champion and summary are not, and run.json
+        (written last) records where it came from. ``source`` is only read."""
+        import contextlib
+        import shutil
+        import sqlite3
+
+        src = cls.open(source)
+        latest = src.latest_checkpoint()  # verified
+        if latest is None:
+            raise fail(src.path, "has no complete epoch to continue from")
+        if src._locked_by_other():
+            raise fail(src.path, "is being written by another process; continue it when it stops")
+        path = Path(path)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise fail(path, "exists and is not empty; name a new directory to continue into")
+        path.mkdir(parents=True, exist_ok=True)
+        shutil.copytree(src.checkpoints.directory, path / CHECKPOINTS)
+        atomic.sweep_temp_files(path / CHECKPOINTS)
+        if (src.path / METRICS).is_file():
+            uri = f"{(src.path / METRICS).resolve().as_uri()}?mode=ro"
+            with (
+                contextlib.closing(sqlite3.connect(uri, uri=True)) as a,
+                contextlib.closing(sqlite3.connect(path / METRICS)) as b,
+            ):
+                a.backup(b)  # a consistent copy, whatever the source's journal holds
+        atomic.write_text(path / CONFIG, src.config_text)
+        info = {
+            **src.info,
+            "status": "running",
+            "finished": None,
+            "resumes": [],
+            "forked_from": {"path": str(src.path.resolve()), "epoch": latest, "at": now()},
+        }
+        atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
+
+    def _locked_by_other(self) -> bool:
+        if fcntl is None or not (self.path / LOCK).exists():
+            return False
+        with open(self.path / LOCK, "rb") as f:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+        return False
+
+    @classmethod
     def open(cls, path: str | Path) -> RunDir:
         """Open a run to read it (replay, plots, report); writes are refused."""
         path = Path(path)
