@@ -10,7 +10,7 @@ from hcce.experiments import replay as rp
 
 
 def test_shipped_champions_are_listed() -> None:
-    assert {"motor", "wm-ss"} <= set(store.shipped_champions())
+    assert {"motor", "wm-ss", "wm-os"} <= set(store.shipped_champions())
 
 
 def test_motor_champion_reaches_an_arm_in_every_pair() -> None:
@@ -26,3 +26,12 @@ def test_wm_ss_champion_answers_every_pair_from_memory() -> None:
     assert np.all(same.measures["E_wm"] > 0.5)  # random assemblies: ~0.0004
     other = rp.replay(champ, "os", lifetimes=3, seed=12, trace=False)
     assert not other.trial_correct.any()  # under OS rewards it keeps its inborn answer
+
+
+def test_wm_os_champion_answers_every_pair_from_memory() -> None:
+    champ = rp.load("wm-os")
+    opposite = rp.replay(champ, "os", lifetimes=3, seed=13, trace=False)
+    assert opposite.trial_correct.all()  # issue 7, stage 1: >= 95% of pairs (here all)
+    assert np.all(opposite.measures["E_wm"] > 0.5)
+    other = rp.replay(champ, "ss", lifetimes=3, seed=13, trace=False)
+    assert not other.trial_correct.any()  # under SS rewards it keeps its inborn answer
