@@ -28,3 +28,6 @@ def test_bench_quick_json() -> None:
     assert set(out) >= KEYS
     assert all(isinstance(out[k], float) and out[k] > 0 for k in KEYS)
     assert {r["path"] for r in out["rows"]} >= {"jax"}
+    # the paper's protocol is one lifetime per task; the shipped redesign evaluates more
+    ratio = out["projected_run_minutes_shipped"] / out["projected_run_minutes"]
+    assert abs(ratio - out["shipped_lifetimes"]) < 1e-9

@@ -109,15 +109,23 @@ def reference_rate(quick: bool) -> float:
 
 
 def epoch_projection(rate: float, quick: bool) -> dict[str, float]:
-    """A paper-scale ``redesign`` epoch, from its budget and the measured rollout rate."""
+    """A paper-scale ``redesign`` epoch, from its budget and the measured rollout rate: the
+    paper's protocol (one lifetime per task), and the shipped config's (``lifetimes``)."""
     from hcce.experiments.runner import resolve_experiment
     from hcce.experiments.summary import epoch_budget
 
-    budget = epoch_budget(resolve_experiment("redesign"))
-    per_eval = budget["lifetimes_per_evaluation"] * budget["steps_per_lifetime"]
-    best = budget["max_evaluations"] * per_eval / rate
-    none = budget["top_assemblies"] * per_eval / rate
-    return {"epoch_seconds": best, "epoch_seconds_no_coverage": none, "epochs": 70}
+    shipped = resolve_experiment("redesign")
+    paper = dataclasses.replace(
+        shipped, evaluation=dataclasses.replace(shipped.evaluation, lifetimes=1)
+    )
+    out: dict[str, float] = {"epochs": 70}
+    for suffix, exp in (("", paper), ("_shipped", shipped)):
+        budget = epoch_budget(exp)
+        per_eval = budget["lifetimes_per_evaluation"] * budget["steps_per_lifetime"]
+        out[f"epoch_seconds{suffix}"] = budget["max_evaluations"] * per_eval / rate
+        out[f"epoch_seconds_no_coverage{suffix}"] = budget["top_assemblies"] * per_eval / rate
+    out["shipped_lifetimes"] = shipped.evaluation.lifetimes
+    return out
 
 
 def measure(quick: bool) -> dict:
@@ -156,6 +164,9 @@ def measure(quick: bool) -> dict:
         "epoch_seconds": projection["epoch_seconds"],
         "projected_run_minutes": projection["epoch_seconds"] * 70 / 60,
         "projected_run_minutes_no_coverage": projection["epoch_seconds_no_coverage"] * 70 / 60,
+        # the shipped redesign evaluates `lifetimes` lifetimes per task (docs/reproduction.md)
+        "shipped_lifetimes": projection["shipped_lifetimes"],
+        "projected_run_minutes_shipped": projection["epoch_seconds_shipped"] * 70 / 60,
         "compile_seconds": best.compile_s,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "quick": quick,
@@ -184,7 +195,7 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
     for key in ("assembly_steps_per_s", "synapse_updates_per_s", "baseline_ratio",
                 "reference_ratio", "matmul_gflops", "peak_fraction", "streaming_fraction",
                 "epoch_seconds", "projected_run_minutes", "projected_run_minutes_no_coverage",
-                "compile_seconds", "peak_memory_mb"):  # fmt: skip
+                "projected_run_minutes_shipped", "compile_seconds", "peak_memory_mb"):  # fmt: skip
         console.print(f"  {key}: {out[key]:.4g}")
     if quick:
         console.print("  (quick: a short world and tiny batches; numbers are not the targets')")
