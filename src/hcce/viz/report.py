@@ -337,6 +337,16 @@ def build_report(
     return h.page(f"hcce report: {name}", head + "".join(sections)), notes
 
 
+def _to_palette(path: Path) -> None:
+    """Rewrite a PNG with a 32-colour palette: line plots stay legible at a quarter the size
+    (Pillow comes with matplotlib)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        small = image.convert("RGB").quantize(colors=32)
+    small.save(path, format="PNG", optimize=True)
+
+
 def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Path]:
     """The report's fitness and best-assembly measure curves as ``fitness.png`` and
     ``measures.png`` in ``out_dir`` (for docs, e.g. docs/reproduction.md); returns the paths."""
@@ -354,7 +364,8 @@ def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Pa
     paths = []
     for name, fig in figures.items():
         tmp = out / f".{name}.tmp"
-        fig.savefig(tmp, format="png", dpi=110)
+        fig.savefig(tmp, format="png", dpi=80)
+        _to_palette(tmp)
         tmp.replace(out / name)
         paths.append(out / name)
     return paths
