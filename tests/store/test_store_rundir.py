@@ -187,3 +187,23 @@ def test_importing_the_store_does_not_import_jax() -> None:
     """The CLI sets XLA flags before JAX is imported (DESIGN §10), and may import the store."""
     code = "import sys, hcce.store; sys.exit('jax' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+
+
+def test_fork_copies_a_run_to_go_on_and_refuses_a_written_one(tmp_path) -> None:
+    run = _create(tmp_path / "r")
+    run.save_checkpoint(1, {"x": np.arange(3)}, {"epoch": 1})
+    with pytest.raises(StoreError, match="being written by another process"):
+        RunDir.fork(tmp_path / "r", tmp_path / "copy")  # its writer holds the lock
+    assert not (tmp_path / "copy").exists()
+    run.finish({"epochs": 1})
+    _create(tmp_path / "empty").close()  # killed before its first epoch
+    with pytest.raises(StoreError, match="no complete epoch"):
+        RunDir.fork(tmp_path / "empty", tmp_path / "copy")
+    RunDir.fork(tmp_path / "r", tmp_path / "copy")
+    copy = RunDir.open(tmp_path / "copy")
+    assert copy.status == "running" and copy.seed == 7 and copy.config_text == CONFIG
+    assert copy.info["forked_from"]["epoch"] == 1
+    assert np.array_equal(copy.load_latest().arrays["x"], np.arange(3))
+    assert not (tmp_path / "copy" / "summary.json").exists()
+    assert RunDir.open(tmp_path / "r").status == "finished"  # the source is only read
+    RunDir.resume(tmp_path / "copy").close()  # and the copy resumes like any unfinished run
