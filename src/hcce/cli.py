@@ -196,13 +196,11 @@ def resume(
             f"{run_dir}: the run is finished; nothing to resume (to go on past it, continue a "
             "copy: --out NEW --epochs N)"
         )
-    done = rundir.latest_checkpoint() or 0
-    if epochs is not None and epochs < done:  # before anything starts or is written
-        raise ValueError(
-            f"{run_dir}: {done} epochs are complete already; --epochs {epochs} is fewer"
-        )
+    if epochs is not None:
+        rundir.check_target_epochs(epochs)  # before anything starts or is written
     if out is not None:
         store.RunDir.fork(run_dir, out)
+        done = rundir.latest_checkpoint()
         run_dir, rundir = out, store.RunDir.open(out)
         console.print(f"continuing a copy of the run from epoch {done} in {out}")
     config = run_dir / "config.toml"

@@ -340,13 +340,18 @@ class RunDir:
     def _write_info(self) -> None:
         atomic.write_json(self.path / RUN_JSON, self.info)
 
-    def set_target_epochs(self, epochs: int) -> None:
-        """Record a new epoch target of an unfinished run (``hcce resume --epochs``), so later
-        resumes keep it; refuses one below the epochs already complete."""
-        self._check_writable()
+    def check_target_epochs(self, epochs: int) -> None:
+        """Refuse an epoch target below the epochs already complete (read-only: ``hcce resume``
+        asks before anything starts, :meth:`set_target_epochs` again under the lock)."""
         done = self.latest_checkpoint() or 0
         if epochs < done:
             raise fail(self.path, f"{done} epochs are complete already; --epochs {epochs} is fewer")
+
+    def set_target_epochs(self, epochs: int) -> None:
+        """Record a new epoch target of an unfinished run (``hcce resume --epochs``), so later
+        resumes keep it."""
+        self._check_writable()
+        self.check_target_epochs(epochs)
         self.info.setdefault("meta", {})["epochs"] = int(epochs)
         self._write_info()
 

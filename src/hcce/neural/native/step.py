@@ -208,7 +208,9 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
         cols.append(_to_tiles(index, v))
         counts.append(tile_max.reshape(batch, -1).astype(jnp.int32))
         keep.append(_to_tiles(_read_slots(tile_max, cuts, v), v))
-    slots = _packing(jnp.concatenate(keep, axis=-1))
+    # Per assembly, the slots the kernel reads first (tile, set, slot, lane order), so it
+    # streams through them with no gaps.
+    slots = _stable_partition(jnp.concatenate(keep, axis=-1))
     pack = lambda x: _pack(slots, jnp.concatenate(x, axis=-1))  # noqa: E731
     return NativeParams(
         consts=jnp.concatenate([pack(consts), *rules], axis=-1),
@@ -226,12 +228,6 @@ def _read_slots(tile_max: jax.Array, cuts, vector: int) -> jax.Array:
     per_row = jnp.repeat(tile_max, vector, axis=1)  # [B, rows, 3]
     parts = [jnp.arange(b - a) < per_row[..., s, None] for s, (a, b) in enumerate(cuts)]
     return jnp.concatenate(parts, axis=-1)
-
-
-def _packing(keep: jax.Array) -> jax.Array:
-    """Per assembly, a stable partition of the dense tile slots: the ones the kernel reads
-    (``keep``) first, in tile, set, slot, lane order, so it streams through them with no gaps."""
-    return _stable_partition(keep)
 
 
 def _pack(slots: jax.Array, dense: jax.Array) -> jax.Array:
