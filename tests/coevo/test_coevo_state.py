@@ -172,6 +172,15 @@ def test_seeded_cg_whose_members_grew() -> None:
     )
 
 
+def test_seeded_cg_that_dropped_a_member() -> None:
+    """redesign-pm's CG2: the seed's genes for a member the CG no longer has are left out."""
+    old = np.array([[4, 9, 1], [0, 9, 2], [6, 9, 4], [3, 9, 3]])
+    specs = _species()
+    specs[1] = coevo.cg("G1", 4, ["A", "B"], seed_population=old, seed_members=("B", "X", "A"))
+    g1 = coevo.init(coevo.make_engine(specs), 0).populations["G1"]
+    np.testing.assert_array_equal(g1, old[:, [2, 0]])
+
+
 def test_seeded_genome_length_mismatch() -> None:
     with pytest.raises(SeedError, match="species 'A': seed genome length 2 does not match"):
         coevo.ps("A", 10, 3, seed_population=np.zeros((10, 2)))

@@ -44,6 +44,22 @@ def test_redesign_is_the_papers_fig4() -> None:
     assert tree.children[0].size == 1 and tree.children[0].origin == "frozen (one) from wm-ss"
 
 
+def test_redesign_pm_is_redesign_without_pfc_to_m1() -> None:
+    # DESIGN §7's option: the same Fig. 4 redesign with PFC->M1 dropped from the model and CG2.
+    full, pm = resolve_experiment("redesign"), resolve_experiment("redesign-pm")
+    assert "PFC->M1" not in {link.name for link in pm.model.links}
+    assert {link.name for link in full.model.links} - {link.name for link in pm.model.links} == {
+        "PFC->M1"
+    }
+    decl = {d.name: d for d in pm.species}
+    assert decl["CG2"].members == ("PFC", "PPC->PFC", "VTA->PFC", "PFC->PM")
+    assert decl["CG2"].seed_run == "wm-ss"
+    same = [d for d in full.species if d.name not in ("CG2", "PFC->M1")]
+    assert same == [d for d in pm.species if d.name != "CG2"]
+    assert pm.model.n_synapses < full.model.n_synapses
+    assert (pm.epochs, pm.evaluation) == (full.epochs, full.evaluation)
+
+
 def test_epoch_budget_by_hand() -> None:
     exp = experiment_from_text(STAGE_1, "s1.toml")
     # top 5 assemblies; coverage of G (4) + A, distance->A, light->A (4 each) + SC, A->SC (4)

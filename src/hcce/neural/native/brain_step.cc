@@ -112,7 +112,9 @@ struct Kernel {
     return __builtin_convertvector(v, vi);
   }
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
-  static inline vf gather(const float* base, vi idx) {
+  // The indices are read as scalars: converting them to a vector first costs an extract per
+  // lane, more than the loads themselves.
+  static inline vf gather(const float* base, const int16_t* idx) {
     vf v;
     for (int l = 0; l < V; ++l) v[l] = base[idx[l]];
     return v;
@@ -228,7 +230,7 @@ struct Kernel {
           const float* w = g.weights + slot;
           const int16_t* col = g.cols + slot;
           for (int64_t k = 0; k < n; ++k) {
-            const vf x = gather(pre, loadi(col + k * V));
+            const vf x = gather(pre, col + k * V);
             store(xs + first + k * V, x);
             h += load(c + k * V) * load(w + k * V) * x;
           }
