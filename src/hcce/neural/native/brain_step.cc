@@ -67,35 +67,28 @@ typedef float vf16 __attribute__((vector_size(64)));
 typedef int32_t vi4 __attribute__((vector_size(16)));
 typedef int32_t vi8 __attribute__((vector_size(32)));
 typedef int32_t vi16 __attribute__((vector_size(64)));
-typedef int16_t vs4 __attribute__((vector_size(8)));
-typedef int16_t vs8 __attribute__((vector_size(16)));
-typedef int16_t vs16 __attribute__((vector_size(32)));
 template <int V>
 struct Vectors;
 template <>
 struct Vectors<4> {
   using f = vf4;
   using i = vi4;
-  using s = vs4;
 };
 template <>
 struct Vectors<8> {
   using f = vf8;
   using i = vi8;
-  using s = vs8;
 };
 template <>
 struct Vectors<16> {
   using f = vf16;
   using i = vi16;
-  using s = vs16;
 };
 
 template <int V>
 struct Kernel {
   using vf = typename Vectors<V>::f;
   using vi = typename Vectors<V>::i;
-  using vs = typename Vectors<V>::s;
 
   static inline vf splat(float v) { return vf{} + v; }
   static inline vf vmax(vf a, vf b) { return a > b ? a : b; }
@@ -105,11 +98,6 @@ struct Kernel {
     vf v;
     std::memcpy(&v, p, sizeof(vf));
     return v;
-  }
-  static inline vi loadi(const int16_t* p) {
-    vs v;
-    std::memcpy(&v, p, sizeof(vs));
-    return __builtin_convertvector(v, vi);
   }
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
   // The indices are read as scalars: converting them to a vector first costs an extract per
