@@ -111,3 +111,54 @@ def test_learning_off_and_no_recompilation() -> None:
         jax.block_until_ready(fn(n, native_init(n, p), seq))
         sizes.append(fn._cache_size())
     assert sizes[0] == sizes[1]
+
+
+def _shared_genomes(b, rng):
+    """Four groups as an epoch's coverage batch has them: one genome in the first, another
+    in the second and third with the third's M->P link varying, all different in the last
+    (rules too: the tile path)."""
+    base = random_genomes(SMALL, 2, rng)
+    pick = np.minimum(np.arange(b) * 4 // b, 1)
+    genomes = {name: g[pick].copy() for name, g in base.items()}
+    varied = random_genomes(SMALL, b, rng, rule=np.arange(b) % 10)
+    genomes["M->P"][b // 2 :] = varied["M->P"][b // 2 :]
+    for name, g in genomes.items():
+        g[3 * b // 4 :] = varied[name][3 * b // 4 :]
+    return genomes
+
+
+@pytest.mark.parametrize("vector", [4, 8])
+def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
+    # The group path (lanes = assemblies that share an agent's connectivity) sums the same
+    # terms in the same order as the tile path: a lifetime gives identical activations and
+    # identical weights of every live synapse, and both match the JAX path.
+    b = 4 * vector
+    rng = np.random.default_rng(16)
+    params = build_params(SMALL, _shared_genomes(b, rng))
+    grouped, tiled = native_params(params, vector), native_params(params, vector, groups=False)
+    modes = np.asarray(grouped.modes)
+    assert modes.any() and not modes.all()  # both paths run, in one step
+    assert not np.asarray(tiled.modes).any()
+    seq = jnp.asarray(rng.random((150, b, SMALL.n_sensor_inputs)), jnp.float32)
+    lesion = jnp.asarray(rng.random((b, 2)) < 0.2, jnp.float32)
+    run = jax.jit(native_simulate)
+    outs = [run(n, native_init(n, params), seq, lesion) for n in (grouped, tiled)]
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])  # motor commands, every step
+    backs = [to_network_state(n, o[0]) for n, o in zip((grouped, tiled), outs, strict=True)]
+    final_jax, motors_jax = jax.jit(simulate)(params, init_state(params), seq, lesion)
+    np.testing.assert_allclose(outs[0][1], motors_jax, rtol=1e-4, atol=1e-5)
+    for name in ("P", "M"):
+        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
+            np.testing.assert_array_equal(a, c)
+        for s, coef in enumerate(params.agents[name].coef):
+            live = np.asarray(coef) != 0
+            w_group, w_tile = (np.asarray(x.weights[name][s])[live] for x in backs)
+            np.testing.assert_array_equal(w_group, w_tile)
+            w_jax = np.asarray(final_jax.weights[name][s])[live]
+            np.testing.assert_allclose(w_group, w_jax, rtol=1e-4, atol=1e-5)
+    # and the layout round trip is exact with groups too
+    state = random_state(params, rng)
+    back = to_network_state(grouped, to_native_state(grouped, state))
+    for name in ("P", "M"):
+        for x, y in zip(state.weights[name], back.weights[name], strict=True):
+            np.testing.assert_array_equal(x, y)

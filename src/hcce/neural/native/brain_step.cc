@@ -1,5 +1,6 @@
 // hcce native CPU kernel: one synchronous network step with plasticity (DESIGN §3.1-§3.2) for
-// B assemblies, one assembly at a time per thread, each target row's *live* synapses only.
+// B assemblies, one group of V assemblies at a time per thread, each target row's *live*
+// synapses only.
 //
 // The rows of an agent (E targets, then I targets) come in tiles of V rows (V = 4, 8 or 16,
 // a runtime attribute), one row per SIMD lane, so the drive, the activation and the rule's
@@ -17,7 +18,17 @@
 //   weights: W in the same packed slots, updated in place;
 //   acts   : per agent a_E then a_I, each padded to whole tiles;
 //   sensors: the readings; lesion: one value per agent (1 = silenced).
+//   modes  : int32 per agent, 1 where the assembly's group takes the group path (below).
 // hcce.neural.native.step builds these buffers (and documents the packing).
+//
+// Group path. Assemblies come in groups of V consecutive ones (the threads take whole
+// groups). Where V assemblies share an agent's connectivity closely, as an evolution's batch
+// does (frozen species, coverage rows that differ in one species, the task and lifetime
+// copies of one assembly), the group takes that agent with one assembly per lane instead:
+// row by row, each row's slots the union of the lanes' live synapses (per set, ascending
+// columns), the presynaptic values one vector load each. A row's drive then sums the same
+// non-zero terms in the same order as the tile path (absent synapses add exact zeros) and the
+// rule is the same expression, so both paths give the same numbers bit for bit (tested).
 //
 // A row's columns are the agent's afferent terminals (links concatenated), then its E, then
 // its I neurons. With y fixed per row every term of the rule's coefficient form
@@ -53,10 +64,12 @@ struct Assembly {
   float* acts;
   const float* sensors;
   const float* lesion;
+  const int32_t* modes;  // per agent: 1 = its group takes the group path
 };
 
 struct Scratch {
   std::vector<float> outputs, pre, xs;
+  std::vector<int32_t> counts;
 };
 
 // The kernel for tiles of V rows (V = 4, 8 or 16 floats per vector; the build's native width
@@ -141,39 +154,61 @@ struct Kernel {
     return p * scale;
   }
 
-  // Plasticity of one set's first n slots of a tile (lanes = rows with activation y). kF: the
-  // rule has a soft-bounded term F (rules 4, 7, 9; the others skip it exactly: F = 0), kTanh:
-  // that term is the covariance tanh (rule 4).
-  template <bool kF, bool kTanh>
-  static inline void learn_set(const float* sp, vf y, const float* xs, float* w, int64_t n) {
-    const float c0 = sp[1], c1 = sp[2], c2 = sp[3], c3 = sp[4], c4 = sp[5];
-    const float s0_s = sp[6], s1 = sp[7], s2 = sp[8];
+  // The rule's per-row coefficients (lanes: rows of one assembly in a tile, or one row of V
+  // assemblies in a group): every term of the coefficient form is affine in x but the tanh.
+  struct Rule {
+    vf eta, s0, a_f, b_f, a_a, a_b, b_b;
+  };
+  static inline Rule rule(const vf* sp, vf y) {  // sp: eta, c0..c4, s0..s2
     const vf two_y_m1 = 2.0f * y - 1.0f;
-    const vf a_f = s1 * y * two_y_m1 + 2.0f * s2 * two_y_m1;  // G and c are affine in x
-    const vf b_f = -s2 * two_y_m1;
-    const vf a_a = c0 * y;
-    const vf a_b = c1 * y + c3, b_b = c2 * y + c4 * y * y;
-    const vf eta = splat(sp[0]), s0 = splat(s0_s);
-    for (int64_t k = 0; k < n; ++k) {
-      const vf x = load(xs + k * V);
-      const vf w_old = load(w + k * V);
-      vf dw;
-      if (kF) {
-        vf f = a_f * x + b_f;
-        if (kTanh) f += s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
-        dw = a_a * x + vmax(f, splat(0.0f)) + w_old * (a_b * x + b_b - vabs(f));
-      } else {
-        dw = a_a * x + w_old * (a_b * x + b_b);
-      }
-      store(w + k * V, vmin(vmax(w_old + eta * dw, splat(0.0f)), splat(1.0f)));
-    }
+    return Rule{sp[0],
+                sp[6],
+                sp[7] * y * two_y_m1 + 2.0f * sp[8] * two_y_m1,
+                -sp[8] * two_y_m1,
+                sp[1] * y,
+                sp[2] * y + sp[4],
+                sp[3] * y + sp[5] * y * y};
   }
 
-  static void step_assembly(const Assembly& g, const std::vector<Agent>& agents,
-                     ffi::Span<const int64_t> link_meta, int64_t n_sensors, bool learn,
-                     Scratch& s) {
-    // Every link source's outputs at t: agents' E activations (0 if silenced), then sensors.
-    float* outputs = s.outputs.data();
+  // One synapse's update: kF, the rule has a soft-bounded term F (rules 4, 7, 9; the others
+  // skip it exactly: F = 0); kTanh, that term is the covariance tanh (rule 4).
+  template <bool kF, bool kTanh>
+  static inline vf learn_one(const Rule& r, vf y, vf x, vf w_old) {
+    vf dw;
+    if (kF) {
+      vf f = r.a_f * x + r.b_f;
+      if (kTanh) f += r.s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
+      dw = r.a_a * x + vmax(f, splat(0.0f)) + w_old * (r.a_b * x + r.b_b - vabs(f));
+    } else {
+      dw = r.a_a * x + w_old * (r.a_b * x + r.b_b);
+    }
+    return vmin(vmax(w_old + r.eta * dw, splat(0.0f)), splat(1.0f));
+  }
+
+  // Tile path: plasticity of one set's first n slots (x from the gathered copy xs).
+  template <bool kF, bool kTanh>
+  static inline void learn_tile(const Rule& r, vf y, const float* xs, float* w, int64_t n) {
+    for (int64_t k = 0; k < n; ++k)
+      store(w + k * V, learn_one<kF, kTanh>(r, y, load(xs + k * V), load(w + k * V)));
+  }
+
+  // Group path: n vector slots, x read straight from the lane-minor presynaptic vector.
+  template <bool kF, bool kTanh>
+  static inline void learn_group(const Rule& r, vf y, const float* pre_t, const int16_t* col,
+                                 float* w, int64_t n) {
+    for (int64_t k = 0; k < n; ++k)
+      store(w + k * V,
+            learn_one<kF, kTanh>(r, y, load(pre_t + col[k * V] * V), load(w + k * V)));
+  }
+
+  // The selectors (s0, s1, s2) of a set pick the cheapest exact update.
+  static inline int rule_kind(float s0, float s1, float s2) {
+    return s0 != 0.0f ? 2 : (s1 != 0.0f || s2 != 0.0f) ? 1 : 0;
+  }
+
+  // Every link source's outputs at t: agents' E activations (0 if silenced), then sensors.
+  static void outputs_of(const Assembly& g, const std::vector<Agent>& agents, int64_t n_sensors,
+                         float* outputs) {
     int64_t out = 0;
     for (size_t a = 0; a < agents.size(); ++a) {
       const float keep = 1.0f - g.lesion[a];
@@ -181,77 +216,199 @@ struct Kernel {
         outputs[out] = g.acts[agents[a].act_off + k] * keep;
     }
     std::memcpy(outputs + out, g.sensors, sizeof(float) * n_sensors);
+  }
 
+  // Agent ag's presynaptic vector at t (links, own E outputs, own I), as written by `put`.
+  template <class Put>
+  static inline void presynaptic(const Assembly& g, const Agent& ag, const float* outputs,
+                                 int64_t own, ffi::Span<const int64_t> link_meta, Put put) {
+    int64_t j = 0;
+    for (int64_t k = 0; k < ag.n_links; ++k) {
+      const int64_t off = link_meta[2 * (ag.link_start + k)];
+      const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
+      for (int64_t q = 0; q < size; ++q) put(j++, outputs[off + q]);
+    }
+    for (int64_t q = 0; q < ag.n_e; ++q) put(j++, outputs[own + q]);
+    const int64_t i_off = ag.act_off + (ag.n_e + V - 1) / V * V;
+    for (int64_t q = 0; q < ag.n_i; ++q) put(j++, g.acts[i_off + q]);
+  }
+
+  // Tile path: one agent of one assembly, its rows in tiles of V (one row per lane).
+  static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs, int64_t own,
+                          int64_t tile, ffi::Span<const int64_t> link_meta, bool learn,
+                          Scratch& s) {
     float* pre = s.pre.data();
     float* xs = s.xs.data();
-    int64_t own = 0;   // offset of this agent's E outputs in `outputs`
-    int64_t tile = 0;  // index of the agent's first tile in `counts`
-    int64_t slot = 0;  // start of the next tile and set's slots in consts, cols, weights
-    for (const Agent& ag : agents) {
-      const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
-      const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
-      // Presynaptic vector at t, copied before this agent's activations are overwritten.
-      int64_t j = 0;
-      for (int64_t k = 0; k < ag.n_links; ++k) {
-        const int64_t off = link_meta[2 * (ag.link_start + k)];
-        const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
-        std::memcpy(pre + j, outputs + off, sizeof(float) * size);
-        j += size;
+    presynaptic(g, ag, outputs, own, link_meta, [pre](int64_t j, float v) { pre[j] = v; });
+    const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
+    const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
+    const float* set_par = g.consts + ag.c_off;
+    const float* pop_par = set_par + 6 * kSetParams;
+    int64_t slot = ag.w_off;  // start of the next tile and set's slots in consts, cols, weights
+    for (int64_t t = 0; t < tiles_e + tiles_i; ++t, ++tile) {
+      const int tgt = t < tiles_e ? 0 : 1;
+      const int32_t* count = g.counts + 3 * tile;
+      int64_t block[3];  // where each set's slots start in the packed buffers
+      vf h = {};
+      for (int set = 0; set < 3; ++set) {
+        const int64_t n = count[set], first = set_start[set] * V;
+        block[set] = slot;
+        const float* c = g.consts + slot;
+        const float* w = g.weights + slot;
+        const int16_t* col = g.cols + slot;
+        for (int64_t k = 0; k < n; ++k) {
+          const vf x = gather(pre, col + k * V);
+          store(xs + first + k * V, x);
+          h += load(c + k * V) * load(w + k * V) * x;
+        }
+        slot += n * V;
       }
-      std::memcpy(pre + j, outputs + own, sizeof(float) * ag.n_e);
-      j += ag.n_e;
-      std::memcpy(pre + j, g.acts + ag.act_off + tiles_e * V, sizeof(float) * ag.n_i);
-      own += ag.n_e;
+      const vf alpha = splat(pop_par[tgt * 3]), beta = splat(pop_par[tgt * 3 + 1]);
+      const vf theta = splat(pop_par[tgt * 3 + 2]);
+      const vf target = 1.0f / (1.0f + vexp(-beta * (h - theta)));
+      float* act = g.acts + ag.act_off + t * V;
+      const vf y = load(act) + alpha * (target - load(act));
+      store(act, y);
+      if (!learn) continue;
+      for (int set = 0; set < 3; ++set) {
+        const int64_t first = set_start[set] * V, n = count[set];
+        const float* sp = set_par + (tgt * 3 + set) * kSetParams;
+        if (n == 0 || sp[0] == 0.0f) continue;
+        vf spv[kSetParams];
+        for (int q = 0; q < kSetParams; ++q) spv[q] = splat(sp[q]);
+        const Rule r = rule(spv, y);
+        float* w = g.weights + block[set];
+        switch (rule_kind(sp[6], sp[7], sp[8])) {
+          case 2: learn_tile<true, true>(r, y, xs + first, w, n); break;
+          case 1: learn_tile<true, false>(r, y, xs + first, w, n); break;
+          default: learn_tile<false, false>(r, y, xs + first, w, n);
+        }
+      }
+    }
+  }
 
-      const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
-      const float* set_par = g.consts + ag.c_off;
-      const float* pop_par = set_par + 6 * kSetParams;
-      for (int64_t t = 0; t < tiles_e + tiles_i; ++t, ++tile) {
-        const int tgt = t < tiles_e ? 0 : 1;
-        const int32_t* count = g.counts + 3 * tile;
-        int64_t block[3];  // where each set's slots start in the packed buffers
-        vf h = {};
+  // Group path: one agent of V assemblies that share its connectivity closely (one assembly
+  // per lane), each row's slots the union of the lanes' live synapses, in ascending columns
+  // set by set (the tile path's order: the drive sums the same terms in the same order, the
+  // absent ones adding exact zeros). The group's V regions of the agent, lane 0's first,
+  // form one lane-minor buffer: vector slot u is in lane (u / per_lane)'s region; a Cursor
+  // walks it in order, without divisions.
+  struct Cursor {
+    const Assembly* lanes;
+    int64_t w_off, per_lane, lane = 0, off = 0;  // off: vector slots into lane's region
+    // body(consts, cols, weights, n) over the next n slots, in runs within one region.
+    template <class Body>
+    inline void run(int64_t n, Body&& body) {
+      while (n > 0) {
+        if (off == per_lane) ++lane, off = 0;
+        const int64_t len = std::min(n, per_lane - off), at = w_off + off * V;
+        body(lanes[lane].consts + at, lanes[lane].cols + at, lanes[lane].weights + at, len);
+        off += len;
+        n -= len;
+      }
+    }
+  };
+
+  static void agent_group(const Assembly* lanes, const Agent& ag, float* const* outputs,
+                          int64_t own, int64_t tile, ffi::Span<const int64_t> link_meta,
+                          bool learn, Scratch& s) {
+    float* pre_t = s.xs.data();  // [n_pre][V]
+    for (int l = 0; l < V; ++l)
+      presynaptic(lanes[l], ag, outputs[l], own, link_meta,
+                  [pre_t, l](int64_t j, float v) { pre_t[j * V + l] = v; });
+    const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
+    const int64_t tiles = (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
+    const int64_t rows_e = (ag.n_e + V - 1) / V * V, rows = tiles * V;
+    // The group's per-row counts, lane by lane's count slots.
+    int32_t* counts = s.counts.data();
+    for (int l = 0; l < V; ++l)
+      std::memcpy(counts + 3 * tiles * l, lanes[l].counts + 3 * tile, sizeof(int32_t) * 3 * tiles);
+    // Per population (E, I) and set: the lanes' parameters as vectors, read once per step.
+    vf pop[2][3], sp[2][3][kSetParams];
+    int kind[2][3] = {};
+    bool any[2][3] = {};
+    for (int l = 0; l < V; ++l) {
+      const float* par = lanes[l].consts + ag.c_off;
+      for (int tgt = 0; tgt < 2; ++tgt) {
+        for (int q = 0; q < 3; ++q) pop[tgt][q][l] = par[6 * kSetParams + tgt * 3 + q];
         for (int set = 0; set < 3; ++set) {
-          const int64_t n = count[set], first = set_start[set] * V;
-          block[set] = slot;
-          const float* c = g.consts + slot;
-          const float* w = g.weights + slot;
-          const int16_t* col = g.cols + slot;
-          for (int64_t k = 0; k < n; ++k) {
-            const vf x = gather(pre, col + k * V);
-            store(xs + first + k * V, x);
+          const float* p = par + (tgt * 3 + set) * kSetParams;
+          for (int q = 0; q < kSetParams; ++q) sp[tgt][set][q][l] = p[q];
+          any[tgt][set] |= p[0] != 0.0f;
+          kind[tgt][set] = std::max(kind[tgt][set], rule_kind(p[6], p[7], p[8]));
+        }
+      }
+    }
+    Cursor at{lanes, ag.w_off, rows * n_pre / V};
+    for (int64_t row = 0; row < rows; ++row) {
+      const int tgt = row < rows_e ? 0 : 1;
+      const int32_t* n = counts + 3 * row;
+      // A padding row (no synapses) only fills a tile: its activation is never read.
+      if (row >= (tgt == 0 ? ag.n_e : rows_e + ag.n_i)) continue;
+      const Cursor row_start = at;
+      vf h = {};
+      for (int set = 0; set < 3; ++set)
+        at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
+          for (int64_t k = 0; k < len; ++k) {
+            const vf x = load(pre_t + col[k * V] * V);
             h += load(c + k * V) * load(w + k * V) * x;
           }
-          slot += n * V;
+        });
+      vf a_old;
+      for (int l = 0; l < V; ++l) a_old[l] = lanes[l].acts[ag.act_off + row];
+      const vf target = 1.0f / (1.0f + vexp(-pop[tgt][1] * (h - pop[tgt][2])));
+      const vf y = a_old + pop[tgt][0] * (target - a_old);
+      for (int l = 0; l < V; ++l) lanes[l].acts[ag.act_off + row] = y[l];
+      if (!learn) continue;
+      at = row_start;
+      for (int set = 0; set < 3; ++set) {
+        if (n[set] == 0 || !any[tgt][set]) {
+          at.run(n[set], [](const float*, const int16_t*, float*, int64_t) {});
+          continue;
         }
-        const vf alpha = splat(pop_par[tgt * 3]), beta = splat(pop_par[tgt * 3 + 1]);
-        const vf theta = splat(pop_par[tgt * 3 + 2]);
-        const vf target = 1.0f / (1.0f + vexp(-beta * (h - theta)));
-        float* act = g.acts + ag.act_off + t * V;
-        const vf y = load(act) + alpha * (target - load(act));
-        store(act, y);
-        if (!learn) continue;
-        for (int set = 0; set < 3; ++set) {
-          const int64_t first = set_start[set] * V, n = count[set];
-          const float* sp = set_par + (tgt * 3 + set) * kSetParams;
-          if (n == 0 || sp[0] == 0.0f) continue;
-          float* w = g.weights + block[set];
-          if (sp[6] != 0.0f)
-            learn_set<true, true>(sp, y, xs + first, w, n);
-          else if (sp[7] != 0.0f || sp[8] != 0.0f)
-            learn_set<true, false>(sp, y, xs + first, w, n);
-          else
-            learn_set<false, false>(sp, y, xs + first, w, n);
-        }
+        const Rule r = rule(sp[tgt][set], y);
+        const int k_rule = kind[tgt][set];
+        at.run(n[set], [&](const float*, const int16_t* col, float* w, int64_t len) {
+          switch (k_rule) {
+            case 2: learn_group<true, true>(r, y, pre_t, col, w, len); break;
+            case 1: learn_group<true, false>(r, y, pre_t, col, w, len); break;
+            default: learn_group<false, false>(r, y, pre_t, col, w, len);
+          }
+        });
       }
+    }
+  }
+
+  // One group of up to V assemblies: an agent flagged in `modes` (only in a full group) takes
+  // the group path, the others the tile path, assembly by assembly.
+  static void step_group(const Assembly* lanes, int n_lanes, const std::vector<Agent>& agents,
+                         ffi::Span<const int64_t> link_meta, int64_t n_sensors, bool learn,
+                         Scratch& s) {
+    float* outputs[V];
+    const int64_t n_out = static_cast<int64_t>(s.outputs.size()) / V;
+    for (int l = 0; l < n_lanes; ++l) {
+      outputs[l] = s.outputs.data() + l * n_out;
+      outputs_of(lanes[l], agents, n_sensors, outputs[l]);
+    }
+    int64_t own = 0, tile = 0;
+    for (size_t a = 0; a < agents.size(); ++a) {
+      const Agent& ag = agents[a];
+      if (n_lanes == V && lanes[0].modes[a] != 0)
+        agent_group(lanes, ag, outputs, own, tile, link_meta, learn, s);
+      else
+        for (int l = 0; l < n_lanes; ++l)
+          agent_tiles(lanes[l], ag, outputs[l], own, tile, link_meta, learn, s);
+      own += ag.n_e;
+      tile += (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
     }
   }
 };
 
 ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
-                         ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::F32> weights_in,
-                         ffi::Buffer<ffi::F32> acts_in, ffi::Buffer<ffi::F32> sensors,
-                         ffi::Buffer<ffi::F32> lesion, ffi::ResultBuffer<ffi::F32> weights_out,
+                         ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::S32> modes,
+                         ffi::Buffer<ffi::F32> weights_in, ffi::Buffer<ffi::F32> acts_in,
+                         ffi::Buffer<ffi::F32> sensors, ffi::Buffer<ffi::F32> lesion,
+                         ffi::ResultBuffer<ffi::F32> weights_out,
                          ffi::ResultBuffer<ffi::F32> acts_out,
                          ffi::Span<const int64_t> agent_meta,
                          ffi::Span<const int64_t> link_meta, int64_t learn, int64_t threads,
@@ -269,6 +426,8 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
     return ffi::Error::InvalidArgument("hcce brain step: agent_meta does not match lesion");
   if (cols.dimensions()[1] != n_w)
     return ffi::Error::InvalidArgument("hcce brain step: cols do not match the weights");
+  if (modes.dimensions()[1] != n_agents)
+    return ffi::Error::InvalidArgument("hcce brain step: modes do not match the agents");
   std::vector<Agent> agents(n_agents);
   int64_t n_e_total = 0, max_pre = 0, tiles = 0;
   for (int64_t a = 0; a < n_agents; ++a) {
@@ -287,23 +446,29 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
     std::memcpy(w, weights_in.typed_data(), sizeof(float) * batch * n_w);
   if (act != acts_in.typed_data())
     std::memcpy(act, acts_in.typed_data(), sizeof(float) * batch * n_act);
-#pragma omp parallel num_threads(static_cast<int>(std::max<int64_t>(1, std::min(threads, batch))))
+  const int64_t groups = (batch + vector - 1) / vector;
+#pragma omp parallel num_threads(static_cast<int>(std::max<int64_t>(1, std::min(threads, groups))))
   {
-    Scratch s{std::vector<float>(n_e_total + n_sens), std::vector<float>(max_pre),
-              std::vector<float>(max_pre * vector)};
-    // Assemblies differ in how many synapses are live: hand them out a few at a time.
-#pragma omp for schedule(dynamic, 2)
-    for (int64_t b = 0; b < batch; ++b) {
-      const Assembly g{consts.typed_data() + b * n_const, cols.typed_data() + b * n_w,
-                       counts.typed_data() + b * n_counts, w + b * n_w,
-                       act + b * n_act, sensors.typed_data() + b * n_sens,
-                       lesion.typed_data() + b * n_agents};
+    Scratch s{std::vector<float>((n_e_total + n_sens) * vector), std::vector<float>(max_pre),
+              std::vector<float>(max_pre * vector), std::vector<int32_t>(n_counts * vector)};
+    Assembly lanes[16];
+    // Assemblies differ in how many synapses are live: hand groups out one at a time.
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t group = 0; group < groups; ++group) {
+      const int n_lanes = static_cast<int>(std::min<int64_t>(vector, batch - group * vector));
+      for (int l = 0; l < n_lanes; ++l) {
+        const int64_t b = group * vector + l;
+        lanes[l] = Assembly{consts.typed_data() + b * n_const, cols.typed_data() + b * n_w,
+                            counts.typed_data() + b * n_counts, w + b * n_w,
+                            act + b * n_act, sensors.typed_data() + b * n_sens,
+                            lesion.typed_data() + b * n_agents, modes.typed_data() + b * n_agents};
+      }
       if (vector == 4)
-        Kernel<4>::step_assembly(g, agents, link_meta, n_sens, learn != 0, s);
+        Kernel<4>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
       else if (vector == 8)
-        Kernel<8>::step_assembly(g, agents, link_meta, n_sens, learn != 0, s);
+        Kernel<8>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
       else
-        Kernel<16>::step_assembly(g, agents, link_meta, n_sens, learn != 0, s);
+        Kernel<16>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
     }
   }
   return ffi::Error::Success();
@@ -315,6 +480,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceBrainStep, BrainStepImpl,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::S16>>()
+                                  .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()

@@ -11,7 +11,16 @@ the others after them (``slots`` maps each dense slot to its packed place), so t
 streams through what it reads with no gaps. ``consts`` then holds per agent 9 values per
 synapse set (eta, five rule coefficients, three selectors) and alpha, beta, theta of E and I;
 ``acts`` holds a_E then a_I per agent, each padded to whole tiles. The packing is computed
-once per lifetime, inside the jitted rollout. The same model as ``hcce.neural.network``: a
+once per lifetime, inside the jitted rollout, within each agent's region of the buffers.
+
+Group path: where a group of V consecutive assemblies (a full group) shares an agent's rule
+forms and the union of its lanes' live synapses needs fewer vector slots than their tiles,
+the group's regions of that agent hold instead, lane-minor across the V regions, one vector
+slot per (row, column) pair of the union, row by row (``modes`` flags it; ``counts`` holds
+the group's per-row counts). An evolution's batches are made of such groups: frozen species,
+coverage rows that differ in one species, tasks and lifetimes of one assembly. Same numbers
+bit for bit as the tile path (tested); ``slots`` indexes the flattened buffers, so packing
+and unpacking work for both. The same model as ``hcce.neural.network``: a
 test proves the two agree with each other and with the reference.
 """
 
@@ -88,8 +97,11 @@ def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
 class NativeParams:
     consts: jax.Array  # [B, n_const] float32: packed slots of C, then rule/population params
     cols: jax.Array  # [B, n_weights] int16: the presynaptic index of every packed slot
-    counts: jax.Array  # [B, 3 * n_tiles] int32: slots to read per tile and set
-    slots: jax.Array  # [B, n_weights] int32: where each dense tile slot is in the packed ones
+    counts: jax.Array  # [B, 3 * n_tiles] int32: slots to read per tile and set (group path:
+    #                    the group's per-row counts)
+    modes: jax.Array  # [B, n_agents] int32: 1 where the assembly's group takes the group path
+    slots: jax.Array  # [B, n_weights] int32: where each dense tile slot is in the packed
+    #                   buffers, as an index into all of them flattened ([B * n_weights])
     layout: TileLayout
     spec: NetworkSpec
 
@@ -101,7 +113,7 @@ class NativeState:
 
 
 jax.tree_util.register_dataclass(
-    NativeParams, ["consts", "cols", "counts", "slots"], ["layout", "spec"]
+    NativeParams, ["consts", "cols", "counts", "modes", "slots"], ["layout", "spec"]
 )
 jax.tree_util.register_dataclass(NativeState, ["weights", "acts"], [])
 
@@ -180,20 +192,41 @@ def _agent_orders(nparams: NativeParams):
         yield agent, meta, [cols[..., a:b] - a for a, b in cuts], cuts
 
 
-def native_params(params: NetworkParams, vector: int | None = None) -> NativeParams:
+# A group of V assemblies takes the group path for an agent when its union of live synapses
+# needs fewer vector slots than the tile path's, weighted by what a slot costs on each: the
+# group path reads its presynaptic values with one load, the tile path gathers them lane by
+# lane (measured: docs/performance.md, session 5).
+GROUP_SLOT_COST = 1.0
+
+
+def _rule_kinds(rule_sel: jax.Array) -> jax.Array:
+    """``[B, 6]`` the kernel's update per set: 2 covariance tanh, 1 soft-bounded, 0 plain."""
+    return jnp.where(
+        rule_sel[..., 0] != 0, 2, jnp.where((rule_sel[..., 1] != 0) | (rule_sel[..., 2] != 0), 1, 0)
+    )
+
+
+def native_params(
+    params: NetworkParams, vector: int | None = None, groups: bool = True
+) -> NativeParams:
     """The tile layout of ``params``: ``vector`` rows per tile (4, 8 or 16), by default the
-    loaded kernel's native SIMD width (the fast one)."""
+    loaded kernel's native SIMD width (the fast one). ``groups``: let groups of ``vector``
+    consecutive assemblies that share an agent's connectivity take the kernel's group path
+    for it (same results: the same terms summed in the same order)."""
     spec = params.spec
     batch = next(iter(params.agents.values())).w0.shape[0]
     v = vector or vector_width()
     if v not in (4, 8, 16):
         raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
     layout = tile_layout(spec, batch, v)
-    consts, cols, counts, keep, rules = [], [], [], [], []
-    for agent in spec.agents:
+    full = batch // v * v if groups else 0  # assemblies in whole groups
+    consts, cols, counts, places, rules, modes = [], [], [], [], [], []
+    for index, agent in enumerate(spec.agents):
+        w_off = _agent_meta(layout, index)[4]
         p = params.agents[agent.name]
         rows = _padded_rows(p.coef, agent.n_e, agent.n_i, v).astype(jnp.float32)
-        cuts = _set_cuts(rows.shape[-1] - agent.n_e - agent.n_i, agent.n_e, agent.n_i)
+        n_pre = rows.shape[-1]
+        cuts = _set_cuts(n_pre - agent.n_e - agent.n_i, agent.n_e, agent.n_i)
         orders = _orders(rows, cuts)
         live = jnp.stack([(rows[..., a:b] != 0).sum(-1) for a, b in cuts], axis=-1)
         tile_max = live.reshape(batch, -1, v, 3).max(axis=2)  # [B, tiles, 3]
@@ -205,20 +238,69 @@ def native_params(params: NetworkParams, vector: int | None = None) -> NativePar
             sets.reshape(batch, -1).astype(jnp.float32),
             pops.reshape(batch, -1).astype(jnp.float32),
         ]
-        cols.append(_to_tiles(index, v))
-        counts.append(tile_max.reshape(batch, -1).astype(jnp.int32))
-        keep.append(_to_tiles(_read_slots(tile_max, cuts, v), v))
-    # Per assembly, the slots the kernel reads first (tile, set, slot, lane order), so it
-    # streams through them with no gaps.
-    slots = _stable_partition(jnp.concatenate(keep, axis=-1))
+        tile_cols = _to_tiles(index, v)
+        cols.append(tile_cols)
+        # Tile path: per assembly, the slots the kernel reads first (tile, set, slot, lane
+        # order) within the agent's region, so it streams through them with no gaps.
+        local = _stable_partition(_to_tiles(_read_slots(tile_max, cuts, v), v))
+        place = jnp.arange(batch, dtype=jnp.int32)[:, None] * layout.n_weights + w_off + local
+        count = tile_max.reshape(batch, -1).astype(jnp.int32)
+        mode = jnp.zeros(batch, bool)
+        if full:
+            owner, offset, g_count, cheaper = _group_layout(
+                rows[:full] != 0, tile_cols[:full], tile_max[:full], cuts, v
+            )
+            # One update form per set for the whole group: the tile path's arithmetic exactly.
+            kinds = _rule_kinds(p.rule_sel[:full]).reshape(-1, v, 6)
+            use = jnp.repeat((kinds == kinds[:, :1]).all(axis=(1, 2)) & cheaper, v)
+            g_place = owner * layout.n_weights + w_off + offset
+            place = place.at[:full].set(jnp.where(use[:, None], g_place, place[:full]))
+            count = count.at[:full].set(jnp.where(use[:, None], g_count, count[:full]))
+            mode = mode.at[:full].set(use)
+        places.append(place)
+        counts.append(count)
+        modes.append(mode)
+    slots = jnp.concatenate(places, axis=-1)
     pack = lambda x: _pack(slots, jnp.concatenate(x, axis=-1))  # noqa: E731
     return NativeParams(
         consts=jnp.concatenate([pack(consts), *rules], axis=-1),
         cols=pack(cols).astype(jnp.int16),
         counts=jnp.concatenate(counts, axis=-1),
+        modes=jnp.stack(modes, axis=-1).astype(jnp.int32),
         slots=slots,
         layout=layout,
         spec=spec,
+    )
+
+
+def _group_layout(live: jax.Array, tile_cols: jax.Array, tile_max: jax.Array, cuts, v: int):
+    """The group path's layout of one agent for ``full`` assemblies in groups of ``v``.
+
+    ``live [full, rows, n_pre]``; ``tile_cols [full, rows * n_pre]`` the column of each dense
+    tile slot; ``tile_max [full, tiles, 3]``. A group's row reads the union of its lanes'
+    live synapses, row by row, sets in order, columns ascending (the group's vector slot u);
+    the pairs no lane has follow. Lane l of slot u is float ``u * v + l`` of the group's
+    regions of this agent taken one after the other (lane 0's first). Returns, per assembly
+    and dense tile slot, the assembly and offset in its region where that slot goes
+    ``[full, rows * n_pre]`` each; per assembly its region's counts (the group's per-row,
+    per-set counts, ``[full, 3 * tiles]``); per group whether its path reads fewer slots."""
+    full, n_rows, n_pre = live.shape
+    g = full // v
+    union = live.reshape(g, v, n_rows, n_pre).any(axis=1)  # [G, rows, n_pre]
+    rank = _stable_partition(union.reshape(g, -1))  # vector slot of each (row, column) pair
+    rows_of = np.broadcast_to(np.arange(n_rows, dtype=np.int32)[None, :, None], (1, n_rows, n_pre))
+    pair = jnp.asarray(_to_tiles(rows_of, v)) * n_pre + tile_cols  # [full, rows * n_pre]
+    flat = jnp.take_along_axis(jnp.repeat(rank, v, axis=0), pair, axis=-1) * v
+    flat = flat + jnp.arange(full, dtype=jnp.int32)[:, None] % v
+    region = n_rows * n_pre
+    first = (jnp.arange(full, dtype=jnp.int32) // v * v)[:, None]  # the group's lane 0
+    per_row = jnp.stack([union[..., a:b].sum(-1) for a, b in cuts], axis=-1)  # [G, rows, 3]
+    cheaper = union.sum((1, 2)) * GROUP_SLOT_COST < tile_max.reshape(g, -1).sum(-1)
+    return (
+        first + flat // region,
+        flat % region,
+        per_row.reshape(full, -1).astype(jnp.int32),
+        cheaper,
     )
 
 
@@ -231,12 +313,13 @@ def _read_slots(tile_max: jax.Array, cuts, vector: int) -> jax.Array:
 
 
 def _pack(slots: jax.Array, dense: jax.Array) -> jax.Array:
-    return jax.vmap(lambda d, x: jnp.zeros_like(x).at[d].set(x, unique_indices=True))(slots, dense)
+    flat = jnp.zeros(dense.size, dense.dtype).at[slots.reshape(-1)]
+    return flat.set(dense.reshape(-1), unique_indices=True).reshape(dense.shape)
 
 
 def unpack(nparams: NativeParams, packed: jax.Array) -> jax.Array:
     """Packed slots ``[B, n_weights]`` (weights, cols) back in the dense tile order."""
-    return jnp.take_along_axis(packed, nparams.slots, axis=-1)
+    return packed.reshape(-1)[nparams.slots]
 
 
 def _padded_acts(acts: jax.Array, n: int, vector: int) -> jax.Array:
@@ -321,12 +404,13 @@ def native_step(
             jax.ShapeDtypeStruct(nstate.weights.shape, jnp.float32),
             jax.ShapeDtypeStruct(nstate.acts.shape, jnp.float32),
         ),
-        input_output_aliases={3: 0, 4: 1},
+        input_output_aliases={4: 0, 5: 1},
     )
     weights, acts = call(
         nparams.consts,
         nparams.cols,
         nparams.counts,
+        nparams.modes,
         nstate.weights,
         nstate.acts,
         sensors.astype(jnp.float32),
