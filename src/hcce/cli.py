@@ -37,6 +37,7 @@ BENCHMARKS = {
     "world": "hcce.bench.world",
     "coevo": "hcce.coevo.bench",
     "parallel": "hcce.bench.parallel",
+    "epoch": "hcce.bench.epoch",
 }
 
 
@@ -78,22 +79,30 @@ def version() -> None:
 
 
 @app.command()
+@friendly
 def bench(
     name: str = typer.Argument("rollout", help=f"which benchmark: {', '.join(BENCHMARKS)}"),
     quick: bool = typer.Option(False, help="tiny sizes, a smoke run"),
-    as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout only)"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout, epoch)"),
     host_devices: int = typer.Option(2, min=1, help="XLA:CPU host devices to expose"),
+    run: Path = typer.Option(None, "--run", help="epoch: the run whose next epoch to time"),
+    chunks: int = typer.Option(4, min=1, help="epoch: how many of its chunks to time"),
 ) -> None:
     """Run a benchmark and print throughput ratios measured side by side (default: the
-    closed-loop rollout of the stage-2 model, DESIGN §9)."""
+    closed-loop rollout of the stage-2 model, DESIGN §9; ``epoch --run DIR``: a run's next
+    epoch, the native kernel's group path on and off)."""
     if name not in BENCHMARKS:
         known = ", ".join(BENCHMARKS)
         raise _fail(f"unknown benchmark {name!r}; choose one of: {known}")
-    if as_json and name != "rollout":
-        raise _fail("--json is only available for the rollout benchmark")
+    if as_json and name not in ("rollout", "epoch"):
+        raise _fail("--json is only available for the rollout and epoch benchmarks")
+    if (name == "epoch") != (run is not None):
+        raise _fail("--run RUN_DIR goes with the epoch benchmark, and it needs one")
     configure_host_devices(host_devices)
     module = importlib.import_module(BENCHMARKS[name])
-    if as_json:
+    if name == "epoch":
+        module.run(run, chunks=chunks, quick=quick, console=console, as_json=as_json)
+    elif as_json:
         module.run(quick=quick, console=console, as_json=True)
     else:
         module.run(quick=quick, console=console)

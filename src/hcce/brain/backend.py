@@ -68,9 +68,14 @@ def resolve_backend(name: str = "auto") -> str:
     return name
 
 
-def brain_ops(name: str, threads: int | None = None) -> BrainOps:
-    """The backend's functions; ``threads``: the native kernel's threads (None: all cores)."""
+def brain_ops(name: str, threads: int | None = None, groups: bool = True) -> BrainOps:
+    """The backend's functions; ``threads``: the native kernel's threads (None: all cores);
+    ``groups``: whether the native kernel may take its group path (same numbers; off only to
+    measure what it gains)."""
+    ops = {"jax": JAX_OPS, "native": NATIVE_OPS}[name]
     if name == "native" and threads is not None:
         step = lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads)  # noqa: E731
-        return replace(NATIVE_OPS, step=step)
-    return {"jax": JAX_OPS, "native": NATIVE_OPS}[name]
+        ops = replace(ops, step=step)
+    if name == "native" and not groups:
+        ops = replace(ops, prepare=lambda params: native.native_params(params, groups=False))
+    return ops

@@ -72,6 +72,7 @@ class RolloutConfig:
     backend: str = "jax"
     record: tuple[str, ...] = ()
     threads: int | None = None  # native kernel threads (None: one per available core)
+    groups: bool = True  # the native kernel's group path (same numbers; off to measure it)
 
 
 def lifetimes(
@@ -92,7 +93,7 @@ def lifetimes(
     Returns ``(reduced, record)``: the reducer's output per assembly (or None) and, with
     ``trace``, the per-step fields ``[steps, B, ...]`` and activations (else None).
     """
-    ops = brain_ops(config.backend, config.threads)
+    ops = brain_ops(config.backend, config.threads, config.groups)
     world = config.world
     env_params = EnvParams(schedule=schedule)
     prepared = ops.prepare(params)

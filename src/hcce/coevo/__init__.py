@@ -37,7 +37,16 @@ per fresh lifetime, with a key no epoch used (:mod:`.keys`).
 """
 
 from .champion import Champion, select_champion
-from .engine import Engine, Evaluate, epoch, evaluate_batch, init, make_engine, run
+from .engine import (
+    Engine,
+    Evaluate,
+    epoch,
+    epoch_assemblies,
+    evaluate_batch,
+    init,
+    make_engine,
+    run,
+)
 from .errors import (
     CheckpointError,
     CoevoError,
@@ -73,6 +82,7 @@ __all__ = [
     "cg",
     "compile_expression",
     "epoch",
+    "epoch_assemblies",
     "evaluate_batch",
     "from_data",
     "init",

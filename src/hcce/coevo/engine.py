@@ -151,8 +151,11 @@ def species_stats(
     return out
 
 
-def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState, dict]:
-    """One epoch; returns the new state and the epoch's log (plain, JSON-able)."""
+def epoch_assemblies(
+    engine: Engine, state: EcoState
+) -> tuple[list[np.ndarray], assembly.Assemblies]:
+    """The populations of epoch ``state.epoch`` (after variation) and its assemblies, as
+    :func:`epoch` evaluates them (``assembly.batch(h, pops, asm.unique)``)."""
     h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
     pops = [np.asarray(state.populations[n]) for n in h.names]
     if e > 0:
@@ -171,7 +174,13 @@ def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState
             )
     cov_words = keys.stream_words(seed, e, keys.STREAM_COVERAGE) if cfg.coverage != "none" else ()
     best_prev = state.best_assembly if np.all(state.best_assembly >= 0) else None
-    asm = assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
+    return pops, assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
+
+
+def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState, dict]:
+    """One epoch; returns the new state and the epoch's log (plain, JSON-able)."""
+    h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
+    pops, asm = epoch_assemblies(engine, state)
     measures = evaluate_batch(
         evaluate, assembly.batch(h, pops, asm.unique), keys.evaluation_key(seed, e), cfg.chunk_size
     )

@@ -78,11 +78,14 @@ class Evaluator:
     backend: str
     lesion: tuple[str, ...] = ()
     lifetimes: int = 1
+    groups: bool = True  # the native kernel's group path (same numbers; off to measure it)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_reducer", make_reducer(self.experiment))
         record = measure_config(self.experiment).agents
-        config = RolloutConfig(world=self.experiment.world, backend=self.backend, record=record)
+        config = RolloutConfig(
+            world=self.experiment.world, backend=self.backend, record=record, groups=self.groups
+        )
         object.__setattr__(self, "_config", config)
 
     def __call__(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:

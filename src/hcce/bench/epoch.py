@@ -1,0 +1,152 @@
+"""Benchmark of an actual epoch (``hcce bench epoch --run DIR``, DESIGN §9): the assemblies the
+run's next epoch evaluates (rebuilt from its newest checkpoint exactly as ``hcce run`` builds
+them: variation, coverage, unique assemblies), evaluated chunk by chunk as an epoch evaluates
+them, with the native kernel's group path on and off, side by side in one process.
+
+Random genomes (``hcce bench``) share nothing; an evolution's batch shares a lot: frozen
+species are one individual for every assembly, a coverage row differs from the best assembly
+in one species, and sorted unique assemblies put those next to each other. The group path
+(``hcce.neural.native``) turns that sharing into fewer vector slots. Both paths give the same
+numbers bit for bit: the benchmark hashes every chunk's measures under both and reports
+whether they agree. It prints assembly-steps/s of both, their ratio, the share of (group,
+agent) pairs that took the group path, and the epoch's wall time projected from the chunks
+timed (and a run of the experiment's epochs at that epoch's size).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+
+def next_epoch(run_dir: Path, quick: bool):
+    """The run's experiment (with its world shortened when ``quick``), the next epoch's
+    genomes ``{PS name: [K, d]}``, its evaluation key and epoch number."""
+    from hcce import coevo, store
+    from hcce.coevo import assembly, keys
+    from hcce.experiments.runner import prepare, resolve_experiment, resolve_sources
+    from hcce.store.ecosystem import load_state
+
+    run = store.RunDir.open(run_dir)
+    exp = resolve_experiment(run_dir / "config.toml")
+    sources = resolve_sources(exp, run_dir, (run.info.get("meta") or {}).get("source_dirs", {}))
+    engine = prepare(exp, sources, "jax").engine
+    state = load_state(run, engine)
+    if state is None:
+        raise ValueError(f"{run_dir}: the run has no checkpoint yet; nothing to benchmark")
+    pops, asm = coevo.epoch_assemblies(engine, state)
+    batch = assembly.batch(engine.hierarchy, pops, asm.unique)
+    if quick:
+        world = dataclasses.replace(exp.world, trials=1, pair_steps=50)
+        exp = dataclasses.replace(exp, world=world)
+    return exp, batch, keys.evaluation_key(state.seed, state.epoch), state.epoch
+
+
+def _chunks(batch: dict, size: int, count: int) -> list[dict]:
+    """The first ``count`` chunks of ``size`` as ``evaluate_batch`` cuts them (last padded)."""
+    k = len(next(iter(batch.values())))
+    starts = range(0, k, size)[:count]
+    pick = lambda s: np.minimum(np.arange(s, s + size), k - 1)  # noqa: E731
+    return [{n: np.asarray(g)[pick(s)] for n, g in batch.items()} for s in starts]
+
+
+def _digest(out: dict) -> str:
+    h = hashlib.sha256()
+    for task in sorted(out):
+        for m in sorted(out[task]):
+            h.update(np.ascontiguousarray(out[task][m]).tobytes())
+    return h.hexdigest()
+
+
+def group_share(exp, chunks: list[dict]) -> float:
+    """Share of the chunks' (group, agent) pairs the native kernel takes on its group path."""
+    from hcce.neural.native import native_params
+    from hcce.neural.params import build_params
+
+    modes = [np.asarray(native_params(build_params(exp.model, c)).modes) for c in chunks]
+    return float(np.mean(np.concatenate(modes)))
+
+
+def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
+    from hcce.experiments.evaluator import Evaluator
+    from hcce.neural.native import load
+
+    load()  # the group path is the native kernel's: say so at once where it is missing
+    exp, batch, key, epoch = next_epoch(Path(run_dir), quick)
+    ev = exp.evaluation
+    size = ev.chunk_size or len(next(iter(batch.values())))
+    parts = _chunks(batch, size, 1 if quick else chunks)
+    evaluators = {
+        groups: Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=groups)
+        for groups in (True, False)
+    }
+    for evaluate in evaluators.values():  # compile both first
+        jax.block_until_ready(evaluate(parts[0], key))
+    seconds = {True: [], False: []}
+    digests = {True: [], False: []}
+    for part in parts:  # alternate the paths chunk by chunk: both see the same machine
+        for groups, evaluate in evaluators.items():
+            start = time.perf_counter()
+            out = evaluate(part, key)
+            seconds[groups].append(time.perf_counter() - start)
+            digests[groups].append(_digest(out))
+    steps = size * len(exp.tasks) * ev.lifetimes * exp.world.lifetime_steps
+    rate = {g: steps * len(s) / sum(s) for g, s in seconds.items()}
+    n_eval = len(next(iter(batch.values())))
+    epoch_s = -(-n_eval // size) * sum(seconds[True]) / len(parts)
+    return {
+        "run": str(run_dir),
+        "epoch": epoch,
+        "evaluations": n_eval,
+        "chunk_size": size,
+        "chunks_timed": len(parts),
+        "assembly_steps_per_s": rate[True],
+        "assembly_steps_per_s_tiles_only": rate[False],
+        "group_ratio": rate[True] / rate[False],
+        "group_share": group_share(exp, parts),
+        "identical": digests[True] == digests[False],
+        "epoch_seconds": epoch_s,
+        "projected_run_minutes": epoch_s * exp.epochs / 60,
+        "epochs": exp.epochs,
+        "quick": quick,
+    }
+
+
+def run(
+    run_dir: Path,
+    chunks: int = 4,
+    quick: bool = False,
+    console: Console | None = None,
+    as_json: bool = False,
+) -> dict:
+    out = measure(run_dir, chunks, quick)
+    if as_json:
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+        return out
+    console = console or Console()
+    table = Table(title=f"epoch {out['epoch']} of {run_dir}: {out['evaluations']} evaluations")
+    for col in ("native kernel", "assembly-steps/s"):
+        table.add_column(col, justify="right")
+    table.add_row("group path on", f"{out['assembly_steps_per_s']:,.0f}")
+    table.add_row("tiles only", f"{out['assembly_steps_per_s_tiles_only']:,.0f}")
+    console.print(table)
+    for key in ("group_ratio", "group_share", "identical", "chunks_timed", "epoch_seconds",
+                "projected_run_minutes"):  # fmt: skip
+        value = out[key]
+        console.print(f"  {key}: {value:.4g}" if isinstance(value, float) else f"  {key}: {value}")
+    console.print(
+        f"  (projection: {out['epochs']} epochs the size of this one, from the chunks timed)"
+    )
+    if quick:
+        console.print("  (quick: one chunk of a short world; numbers are not the targets')")
+    return out
