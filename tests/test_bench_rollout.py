@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from typer.testing import CliRunner
 
+from experiment_cases import STAGE_1, write
 from hcce.cli import app
+from hcce.experiments.runner import run_experiment
+from hcce.neural.native import available
 
 KEYS = {
     "assembly_steps_per_s",
@@ -31,3 +35,29 @@ def test_bench_quick_json() -> None:
     # the paper's protocol is one lifetime per task; the shipped redesign evaluates more
     ratio = out["projected_run_minutes_shipped"] / out["projected_run_minutes"]
     assert abs(ratio - out["shipped_lifetimes"]) < 1e-9
+
+
+def test_bench_epoch_of_a_run(tmp_path) -> None:
+    # A run's next epoch, group path on and off: the same measures bit for bit (the bench
+    # hashes every chunk's), and the documented keys.
+    if not available()[0]:
+        pytest.skip(f"native kernel unavailable: {available()[1]}")
+    run_dir = tmp_path / "s1"
+    run_experiment(write(tmp_path, "s1", STAGE_1.replace("epochs = 2", "epochs = 1")), run_dir)
+    result = CliRunner().invoke(app, ["bench", "epoch", "--run", str(run_dir), "--quick", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output.strip().splitlines()[-1])
+    assert out["identical"] is True
+    assert out["epoch"] == 1 and out["chunks_timed"] == 1 and out["chunk_size"] == 8
+    assert 0.0 <= out["group_share"] <= 1.0
+    assert out["assembly_steps_per_s"] > 0 and out["assembly_steps_per_s_tiles_only"] > 0
+
+
+def test_bench_epoch_needs_a_run(tmp_path) -> None:
+    for args in (["bench", "epoch"], ["bench", "rollout", "--run", str(tmp_path)]):
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code != 0 and "--run RUN_DIR" in result.output
+        assert "Traceback" not in result.output
+    result = CliRunner().invoke(app, ["bench", "epoch", "--run", str(tmp_path / "none")])
+    assert result.exit_code != 0 and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1, result.output
