@@ -159,10 +159,13 @@ struct Kernel {
   struct Rule {
     vf eta, s0, a_f, b_f, a_a, a_b, b_b;
   };
-  static inline Rule rule(const vf* sp, vf y) {  // sp: eta, c0..c4, s0..s2
+  // P = float (the tile path: one assembly, scalars broadcast) or vf (the group path: one
+  // value per lane); the same expression either way, so the same numbers.
+  template <class P>
+  static inline Rule rule(const P* sp, vf y) {  // sp: eta, c0..c4, s0..s2
     const vf two_y_m1 = 2.0f * y - 1.0f;
-    return Rule{sp[0],
-                sp[6],
+    return Rule{splat(0.0f) + sp[0],
+                splat(0.0f) + sp[6],
                 sp[7] * y * two_y_m1 + 2.0f * sp[8] * two_y_m1,
                 -sp[8] * two_y_m1,
                 sp[1] * y,
@@ -172,33 +175,41 @@ struct Kernel {
 
   // One synapse's update: kF, the rule has a soft-bounded term F (rules 4, 7, 9; the others
   // skip it exactly: F = 0); kTanh, that term is the covariance tanh (rule 4).
+  // The coefficients are taken by value: a Rule in memory would be reloaded after every
+  // store through a float pointer (it might alias), one load per coefficient and slot.
   template <bool kF, bool kTanh>
-  static inline vf learn_one(const Rule& r, vf y, vf x, vf w_old) {
+  static inline vf learn_one(vf eta, vf s0, vf a_f, vf b_f, vf a_a, vf a_b, vf b_b, vf y, vf x,
+                             vf w_old) {
     vf dw;
     if (kF) {
-      vf f = r.a_f * x + r.b_f;
-      if (kTanh) f += r.s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
-      dw = r.a_a * x + vmax(f, splat(0.0f)) + w_old * (r.a_b * x + r.b_b - vabs(f));
+      vf f = a_f * x + b_f;
+      if (kTanh) f += s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
+      dw = a_a * x + vmax(f, splat(0.0f)) + w_old * (a_b * x + b_b - vabs(f));
     } else {
-      dw = r.a_a * x + w_old * (r.a_b * x + r.b_b);
+      dw = a_a * x + w_old * (a_b * x + b_b);
     }
-    return vmin(vmax(w_old + r.eta * dw, splat(0.0f)), splat(1.0f));
+    return vmin(vmax(w_old + eta * dw, splat(0.0f)), splat(1.0f));
   }
 
   // Tile path: plasticity of one set's first n slots (x from the gathered copy xs).
   template <bool kF, bool kTanh>
   static inline void learn_tile(const Rule& r, vf y, const float* xs, float* w, int64_t n) {
+    const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
+    const vf b_b = r.b_b;
     for (int64_t k = 0; k < n; ++k)
-      store(w + k * V, learn_one<kF, kTanh>(r, y, load(xs + k * V), load(w + k * V)));
+      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
+                                            load(xs + k * V), load(w + k * V)));
   }
 
   // Group path: n vector slots, x read straight from the lane-minor presynaptic vector.
   template <bool kF, bool kTanh>
   static inline void learn_group(const Rule& r, vf y, const float* pre_t, const int16_t* col,
                                  float* w, int64_t n) {
+    const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
+    const vf b_b = r.b_b;
     for (int64_t k = 0; k < n; ++k)
-      store(w + k * V,
-            learn_one<kF, kTanh>(r, y, load(pre_t + col[k * V] * V), load(w + k * V)));
+      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
+                                            load(pre_t + col[k * V] * V), load(w + k * V)));
   }
 
   // The selectors (s0, s1, s2) of a set pick the cheapest exact update.
@@ -239,7 +250,17 @@ struct Kernel {
                           Scratch& s) {
     float* pre = s.pre.data();
     float* xs = s.xs.data();
-    presynaptic(g, ag, outputs, own, link_meta, [pre](int64_t j, float v) { pre[j] = v; });
+    // Presynaptic vector at t, copied before this agent's activations are overwritten.
+    int64_t j = 0;
+    for (int64_t k = 0; k < ag.n_links; ++k) {
+      const int64_t off = link_meta[2 * (ag.link_start + k)];
+      const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
+      std::memcpy(pre + j, outputs + off, sizeof(float) * size);
+      j += size;
+    }
+    std::memcpy(pre + j, outputs + own, sizeof(float) * ag.n_e);
+    std::memcpy(pre + j + ag.n_e, g.acts + ag.act_off + (ag.n_e + V - 1) / V * V,
+                sizeof(float) * ag.n_i);
     const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
     const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
     const float* set_par = g.consts + ag.c_off;
@@ -274,9 +295,7 @@ struct Kernel {
         const int64_t first = set_start[set] * V, n = count[set];
         const float* sp = set_par + (tgt * 3 + set) * kSetParams;
         if (n == 0 || sp[0] == 0.0f) continue;
-        vf spv[kSetParams];
-        for (int q = 0; q < kSetParams; ++q) spv[q] = splat(sp[q]);
-        const Rule r = rule(spv, y);
+        const Rule r = rule(sp, y);
         float* w = g.weights + block[set];
         switch (rule_kind(sp[6], sp[7], sp[8])) {
           case 2: learn_tile<true, true>(r, y, xs + first, w, n); break;
@@ -390,16 +409,25 @@ struct Kernel {
       outputs[l] = s.outputs.data() + l * n_out;
       outputs_of(lanes[l], agents, n_sensors, outputs[l]);
     }
+    // Agents are independent within a step (their inputs are the outputs at t, copied above):
+    // the group path's agents first, then the others assembly by assembly, so the tile path
+    // streams through one assembly's buffers at a time.
+    const bool full = n_lanes == V;
     int64_t own = 0, tile = 0;
     for (size_t a = 0; a < agents.size(); ++a) {
-      const Agent& ag = agents[a];
-      if (n_lanes == V && lanes[0].modes[a] != 0)
-        agent_group(lanes, ag, outputs, own, tile, link_meta, learn, s);
-      else
-        for (int l = 0; l < n_lanes; ++l)
-          agent_tiles(lanes[l], ag, outputs[l], own, tile, link_meta, learn, s);
-      own += ag.n_e;
-      tile += (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
+      if (full && lanes[0].modes[a] != 0)
+        agent_group(lanes, agents[a], outputs, own, tile, link_meta, learn, s);
+      own += agents[a].n_e;
+      tile += (agents[a].n_e + V - 1) / V + (agents[a].n_i + V - 1) / V;
+    }
+    for (int l = 0; l < n_lanes; ++l) {
+      own = tile = 0;
+      for (size_t a = 0; a < agents.size(); ++a) {
+        if (!full || lanes[0].modes[a] == 0)
+          agent_tiles(lanes[l], agents[a], outputs[l], own, tile, link_meta, learn, s);
+        own += agents[a].n_e;
+        tile += (agents[a].n_e + V - 1) / V + (agents[a].n_i + V - 1) / V;
+      }
     }
   }
 };
