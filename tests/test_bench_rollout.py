@@ -12,6 +12,7 @@ from experiment_cases import STAGE_1, write
 from hcce.cli import app
 from hcce.experiments.runner import run_experiment
 from hcce.neural.native import available
+from hcce.neural.native.build import vector_width
 
 KEYS = {
     "assembly_steps_per_s",
@@ -50,6 +51,8 @@ def test_bench_epoch_of_a_run(tmp_path) -> None:
     assert out["identical"] is True
     assert out["epoch"] == 1 and out["chunks_timed"] == 1 and out["chunk_size"] == 8
     assert 0.0 <= out["group_share"] <= 1.0
+    if vector_width() <= 8:  # a chunk of 8 fills a group; coverage rows share all but one species
+        assert out["group_share"] > 0.0
     assert out["assembly_steps_per_s"] > 0 and out["assembly_steps_per_s_tiles_only"] > 0
 
 
