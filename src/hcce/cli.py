@@ -293,6 +293,9 @@ def criteria(
     stage: str = typer.Option("auto", help="1, 2 or auto (2 if the model has a reward agent)"),
     lifetimes: int = typer.Option(50, min=1, help="fresh lifetimes per check"),
     seed: int = typer.Option(0, min=0, help="seed the checks' replay seeds derive from"),
+    trials: int = typer.Option(
+        None, min=2, help="trials per lifetime (default: the champion's experiment's T)"
+    ),
     control: str = typer.Option(None, help="a stage-1 champion: add its inborn-answer control"),
     brain: str = typer.Option("auto", help="brain step: auto, jax or native (C++ kernel)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
@@ -311,6 +314,8 @@ def criteria(
     if markdown and not markdown.parent.is_dir():
         raise ValueError(f"--markdown {markdown}: no such directory {markdown.parent}")
     champ = rp.load(champion)
+    if trials is not None:
+        champ = rp.with_trials(champ, trials)
     other = rp.load(control) if control else None
     result = check_criteria(champ, stage, lifetimes, seed, other, brain)
     if markdown:

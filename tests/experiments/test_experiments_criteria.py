@@ -280,6 +280,21 @@ def test_cli_criteria_stage_2_with_control(champions, tmp_path: Path) -> None:
     assert "| os_success | criterion |" in text and "## Reversal within one lifetime" in text
 
 
+def test_cli_criteria_on_fewer_trials_is_the_lifetimes_start(champions) -> None:
+    # --trials 2 judges the T = 3 champion on two-trial lifetimes, which are the first two
+    # trials of its own (a lifetime is causal: same keys, same steps).
+    out = _json(["criteria", str(champions["t2"]), "--lifetimes", "3", "--seed", "2",
+                 "--brain", "jax", "--json", "--trials", "2"])  # fmt: skip
+    assert out["trials"] == 2 and out["reversal"]["os>ss"]["task"] == "os:2,ss:2"
+    champ = rp.load(str(champions["t2"]))
+    seed = out["checks"][0]["seed"]
+    short = rp.replay(rp.with_trials(champ, 2), "os", 3, seed, (), "jax", trace=False)
+    full = rp.replay(champ, "os", 3, seed, (), "jax", trace=False)
+    assert short.trial_correct.shape[-1] == 2
+    np.testing.assert_array_equal(short.trial_correct, full.trial_correct[..., :2])
+    assert cr.success_rate(short.trial_correct) == out["checks"][0]["value"]
+
+
 def test_cli_criteria_stage_1_rich(champions) -> None:
     result = runner.invoke(app, ["criteria", str(champions["t1"]), "--lifetimes", "3",
                                  "--brain", "jax"])  # fmt: skip

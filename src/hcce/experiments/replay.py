@@ -7,6 +7,7 @@ Replay keys come from their own stream, never used by an epoch or by champion se
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -47,6 +48,15 @@ def load(name_or_path: str) -> Champion:
         raise ExperimentError(f"{file.source}: champion has no genome for {missing[0]!r}")
     genomes = {name: np.asarray(file.genomes[name], np.float64).reshape(-1) for name in lengths}
     return Champion(exp, genomes, file.source, file.record)
+
+
+def with_trials(champion: Champion, trials: int) -> Champion:
+    """The champion judged on lifetimes of ``trials`` trials (its experiment's own T by
+    default). A lifetime is causal, so its first trials are those of a longer one: a champion
+    evolved with T = 12 can be checked on the paper's T = 6."""
+    exp = champion.experiment
+    world = dataclasses.replace(exp.world, trials=trials)
+    return dataclasses.replace(champion, experiment=dataclasses.replace(exp, world=world))
 
 
 @dataclass(frozen=True)
