@@ -23,8 +23,8 @@
 //
 // Group path. Assemblies come in groups of V consecutive ones (the threads take whole
 // groups). Where V assemblies share an agent's connectivity closely, as an evolution's batch
-// does (frozen species, coverage rows that differ in one species, the task and lifetime
-// copies of one assembly), the group takes that agent with one assembly per lane instead:
+// does (frozen species, and sorted coverage rows that differ from the best assembly in one
+// species), the group takes that agent with one assembly per lane instead:
 // row by row, each row's slots the union of the lanes' live synapses (per set, ascending
 // columns), the presynaptic values one vector load each. A row's drive then sums the same
 // non-zero terms in the same order as the tile path (absent synapses add exact zeros) and the

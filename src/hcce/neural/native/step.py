@@ -18,7 +18,7 @@ forms and the union of its lanes' live synapses needs fewer vector slots than th
 the group's regions of that agent hold instead, lane-minor across the V regions, one vector
 slot per (row, column) pair of the union, row by row (``modes`` flags it; ``counts`` holds
 the group's per-row counts). An evolution's batches are made of such groups: frozen species,
-coverage rows that differ in one species, tasks and lifetimes of one assembly. Same numbers
+and sorted coverage rows that differ from the best assembly in one species. Same numbers
 bit for bit as the tile path (tested); ``slots`` indexes the flattened buffers, so packing
 and unpacking work for both. The same model as ``hcce.neural.network``: a
 test proves the two agree with each other and with the reference.
