@@ -127,7 +127,7 @@ def _shared_genomes(b, rng):
     return genomes
 
 
-@pytest.mark.parametrize("vector", [4, 8])
+@pytest.mark.parametrize("vector", [4, 8, 16])
 def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
     # The group path (lanes = assemblies that share an agent's connectivity) sums the same
     # terms in the same order as the tile path: a lifetime gives identical activations and
@@ -139,7 +139,8 @@ def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
     modes = np.asarray(grouped.modes)
     assert modes.any() and not modes.all()  # both paths run, in one step
     assert not np.asarray(tiled.modes).any()
-    seq = jnp.asarray(rng.random((150, b, SMALL.n_sensor_inputs)), jnp.float32)
+    steps = 150 if vector < 16 else 40  # 16 lanes are emulated on narrower machines: slow
+    seq = jnp.asarray(rng.random((steps, b, SMALL.n_sensor_inputs)), jnp.float32)
     lesion = jnp.asarray(rng.random((b, 2)) < 0.2, jnp.float32)
     run = jax.jit(native_simulate)
     outs = [run(n, native_init(n, params), seq, lesion) for n in (grouped, tiled)]
