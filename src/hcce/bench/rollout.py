@@ -197,6 +197,10 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
                 "epoch_seconds", "projected_run_minutes", "projected_run_minutes_no_coverage",
                 "projected_run_minutes_shipped", "compile_seconds", "peak_memory_mb"):  # fmt: skip
         console.print(f"  {key}: {out[key]:.4g}")
+    console.print(
+        "  (random genomes share no structure: the epoch projections use their rate; "
+        "`hcce bench epoch --run RUN` times an actual epoch)"
+    )
     if quick:
         console.print("  (quick: a short world and tiny batches; numbers are not the targets')")
     return out
