@@ -51,14 +51,6 @@ def next_epoch(run_dir: Path, quick: bool):
     return exp, batch, keys.evaluation_key(state.seed, state.epoch), state.epoch
 
 
-def _chunks(batch: dict, size: int, count: int) -> list[dict]:
-    """The first ``count`` chunks of ``size`` as ``evaluate_batch`` cuts them (last padded)."""
-    k = len(next(iter(batch.values())))
-    starts = range(0, k, size)[:count]
-    pick = lambda s: np.minimum(np.arange(s, s + size), k - 1)  # noqa: E731
-    return [{n: np.asarray(g)[pick(s)] for n, g in batch.items()} for s in starts]
-
-
 def _digest(out: dict) -> str:
     h = hashlib.sha256()
     for task in sorted(out):
@@ -77,6 +69,7 @@ def group_share(exp, chunks: list[dict]) -> float:
 
 
 def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
+    from hcce.coevo.engine import batch_chunks
     from hcce.experiments.evaluator import Evaluator
     from hcce.neural.native import load
 
@@ -84,7 +77,7 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
     exp, batch, key, epoch = next_epoch(Path(run_dir), quick)
     ev = exp.evaluation
     size = ev.chunk_size or len(next(iter(batch.values())))
-    parts = _chunks(batch, size, 1 if quick else chunks)
+    parts = batch_chunks(batch, size, 1 if quick else chunks)
     evaluators = {
         groups: Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=groups)
         for groups in (True, False)

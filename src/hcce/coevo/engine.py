@@ -85,6 +85,15 @@ def _check_measures(out: object, size: int) -> MeasureTable:
     return table
 
 
+def batch_chunks(batch: Batch, chunk_size: int, count: int | None = None) -> list[Batch]:
+    """The first ``count`` (default all) chunks of exactly ``chunk_size`` assemblies that
+    :func:`evaluate_batch` evaluates, the last padded by repeating the last assembly."""
+    size = len(next(iter(batch.values())))
+    starts = range(0, size, chunk_size)[:count]
+    pick = lambda s: np.minimum(np.arange(s, s + chunk_size), size - 1)  # noqa: E731
+    return [{n: g[pick(start)] for n, g in batch.items()} for start in starts]
+
+
 def evaluate_batch(
     evaluate: Evaluate, batch: Batch, key: jax.Array, chunk_size: int | None
 ) -> MeasureTable:
@@ -98,10 +107,7 @@ def evaluate_batch(
     if chunk_size is None:
         return _check_measures(evaluate(batch, key), size)
     starts = range(0, size, chunk_size)
-    chunks = [
-        {n: g[np.minimum(np.arange(start, start + chunk_size), size - 1)] for n, g in batch.items()}
-        for start in starts
-    ]
+    chunks = batch_chunks(batch, chunk_size)
     mapped = getattr(evaluate, "map", None)
     outs = mapped(chunks, key) if callable(mapped) else (evaluate(c, key) for c in chunks)
     parts = []

@@ -54,6 +54,7 @@ namespace {
 
 struct Agent {
   int64_t n_e, n_i, n_a, c_off, w_off, act_off, link_start, n_links;
+  int64_t out_off, tile_off;  // derived: its E outputs in `outputs`, its first tile in counts
 };
 
 struct Assembly {
@@ -229,43 +230,37 @@ struct Kernel {
     std::memcpy(outputs + out, g.sensors, sizeof(float) * n_sensors);
   }
 
-  // Agent ag's presynaptic vector at t (links, own E outputs, own I), as written by `put`.
-  template <class Put>
+  // Agent ag's presynaptic vector at t (links, own E outputs, own I), block by block:
+  // copy(j, src, n) puts src[0..n) at presynaptic indices j..j+n.
+  template <class Copy>
   static inline void presynaptic(const Assembly& g, const Agent& ag, const float* outputs,
-                                 int64_t own, ffi::Span<const int64_t> link_meta, Put put) {
+                                 ffi::Span<const int64_t> link_meta, Copy copy) {
     int64_t j = 0;
     for (int64_t k = 0; k < ag.n_links; ++k) {
       const int64_t off = link_meta[2 * (ag.link_start + k)];
       const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
-      for (int64_t q = 0; q < size; ++q) put(j++, outputs[off + q]);
+      copy(j, outputs + off, size);
+      j += size;
     }
-    for (int64_t q = 0; q < ag.n_e; ++q) put(j++, outputs[own + q]);
-    const int64_t i_off = ag.act_off + (ag.n_e + V - 1) / V * V;
-    for (int64_t q = 0; q < ag.n_i; ++q) put(j++, g.acts[i_off + q]);
+    copy(j, outputs + ag.out_off, ag.n_e);
+    copy(j + ag.n_e, g.acts + ag.act_off + (ag.n_e + V - 1) / V * V, ag.n_i);
   }
 
   // Tile path: one agent of one assembly, its rows in tiles of V (one row per lane).
-  static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs, int64_t own,
-                          int64_t tile, ffi::Span<const int64_t> link_meta, bool learn,
-                          Scratch& s) {
+  static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs,
+                          ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
     float* pre = s.pre.data();
     float* xs = s.xs.data();
     // Presynaptic vector at t, copied before this agent's activations are overwritten.
-    int64_t j = 0;
-    for (int64_t k = 0; k < ag.n_links; ++k) {
-      const int64_t off = link_meta[2 * (ag.link_start + k)];
-      const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
-      std::memcpy(pre + j, outputs + off, sizeof(float) * size);
-      j += size;
-    }
-    std::memcpy(pre + j, outputs + own, sizeof(float) * ag.n_e);
-    std::memcpy(pre + j + ag.n_e, g.acts + ag.act_off + (ag.n_e + V - 1) / V * V,
-                sizeof(float) * ag.n_i);
+    presynaptic(g, ag, outputs, link_meta, [pre](int64_t j, const float* src, int64_t n) {
+      std::memcpy(pre + j, src, sizeof(float) * n);
+    });
     const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
     const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
     const float* set_par = g.consts + ag.c_off;
     const float* pop_par = set_par + 6 * kSetParams;
     int64_t slot = ag.w_off;  // start of the next tile and set's slots in consts, cols, weights
+    int64_t tile = ag.tile_off;
     for (int64_t t = 0; t < tiles_e + tiles_i; ++t, ++tile) {
       const int tgt = t < tiles_e ? 0 : 1;
       const int32_t* count = g.counts + 3 * tile;
@@ -329,19 +324,21 @@ struct Kernel {
   };
 
   static void agent_group(const Assembly* lanes, const Agent& ag, float* const* outputs,
-                          int64_t own, int64_t tile, ffi::Span<const int64_t> link_meta,
-                          bool learn, Scratch& s) {
+                          ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
     float* pre_t = s.xs.data();  // [n_pre][V]
     for (int l = 0; l < V; ++l)
-      presynaptic(lanes[l], ag, outputs[l], own, link_meta,
-                  [pre_t, l](int64_t j, float v) { pre_t[j * V + l] = v; });
+      presynaptic(lanes[l], ag, outputs[l], link_meta,
+                  [pre_t, l](int64_t j, const float* src, int64_t n) {
+                    for (int64_t q = 0; q < n; ++q) pre_t[(j + q) * V + l] = src[q];
+                  });
     const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
     const int64_t tiles = (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
     const int64_t rows_e = (ag.n_e + V - 1) / V * V, rows = tiles * V;
     // The group's per-row counts, lane by lane's count slots.
     int32_t* counts = s.counts.data();
     for (int l = 0; l < V; ++l)
-      std::memcpy(counts + 3 * tiles * l, lanes[l].counts + 3 * tile, sizeof(int32_t) * 3 * tiles);
+      std::memcpy(counts + 3 * tiles * l, lanes[l].counts + 3 * ag.tile_off,
+                  sizeof(int32_t) * 3 * tiles);
     // Per population (E, I) and set: the lanes' parameters as vectors, read once per step.
     vf pop[2][3], sp[2][3][kSetParams];
     int kind[2][3] = {};
@@ -413,22 +410,12 @@ struct Kernel {
     // the group path's agents first, then the others assembly by assembly, so the tile path
     // streams through one assembly's buffers at a time.
     const bool full = n_lanes == V;
-    int64_t own = 0, tile = 0;
-    for (size_t a = 0; a < agents.size(); ++a) {
-      if (full && lanes[0].modes[a] != 0)
-        agent_group(lanes, agents[a], outputs, own, tile, link_meta, learn, s);
-      own += agents[a].n_e;
-      tile += (agents[a].n_e + V - 1) / V + (agents[a].n_i + V - 1) / V;
-    }
-    for (int l = 0; l < n_lanes; ++l) {
-      own = tile = 0;
-      for (size_t a = 0; a < agents.size(); ++a) {
+    for (size_t a = 0; a < agents.size(); ++a)
+      if (full && lanes[0].modes[a] != 0) agent_group(lanes, agents[a], outputs, link_meta, learn, s);
+    for (int l = 0; l < n_lanes; ++l)
+      for (size_t a = 0; a < agents.size(); ++a)
         if (!full || lanes[0].modes[a] == 0)
-          agent_tiles(lanes[l], agents[a], outputs[l], own, tile, link_meta, learn, s);
-        own += agents[a].n_e;
-        tile += (agents[a].n_e + V - 1) / V + (agents[a].n_i + V - 1) / V;
-      }
-    }
+          agent_tiles(lanes[l], agents[a], outputs[l], link_meta, learn, s);
   }
 };
 
@@ -460,7 +447,7 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
   int64_t n_e_total = 0, max_pre = 0, tiles = 0;
   for (int64_t a = 0; a < n_agents; ++a) {
     const int64_t* m = &agent_meta[kAgentMeta * a];
-    agents[a] = Agent{m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]};
+    agents[a] = Agent{m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], n_e_total, tiles};
     n_e_total += m[0];
     max_pre = std::max(max_pre, m[0] + m[1] + m[2]);
     tiles += (m[0] + vector - 1) / vector + (m[1] + vector - 1) / vector;
