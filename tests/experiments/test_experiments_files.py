@@ -3,6 +3,7 @@ one-line error naming file, line and problem; the secondary score follows DESIGN
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -58,6 +59,21 @@ def test_redesign_pm_is_redesign_without_pfc_to_m1() -> None:
     assert same == [d for d in pm.species if d.name != "CG2"]
     assert pm.model.n_synapses < full.model.n_synapses
     assert (pm.epochs, pm.evaluation) == (full.epochs, full.evaluation)
+
+
+def test_redesign_pm_t12_is_redesign_pm_with_twelve_trials() -> None:
+    # Ours (docs/reproduction.md): only the lifetime's length differs, so that a learner's E_tr
+    # can approach 1 while a coin flip at birth stays at 0.5.
+    pm, t12 = resolve_experiment("redesign-pm"), resolve_experiment("redesign-pm-t12")
+    assert (pm.world.trials, t12.world.trials) == (6, 12)
+    assert dataclasses.replace(pm.world, trials=12) == t12.world
+    assert (t12.model, t12.species, t12.evaluation) == (pm.model, pm.species, pm.evaluation)
+    assert (t12.epochs, t12.seed, t12.tasks, t12.measures) == (
+        pm.epochs,
+        pm.seed,
+        pm.tasks,
+        pm.measures,
+    )
 
 
 def test_epoch_budget_by_hand() -> None:
