@@ -23,6 +23,13 @@ def test_shipped_experiments_parse() -> None:
         resolve_experiment(f"demo-{stage}")
 
 
+def test_a_run_directory_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypatch) -> None:
+    # `cd runs && hcce run wm-ss`, where runs/wm-ss is an earlier run: the builtin is meant.
+    (tmp_path / "wm-ss").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert resolve_experiment("wm-ss").name == "wm-ss"
+
+
 def test_redesign_is_the_papers_fig4() -> None:
     exp = resolve_experiment("redesign")
     decl = {d.name: d for d in exp.species}
@@ -68,12 +75,10 @@ def test_redesign_pm_t12_is_redesign_pm_with_twelve_trials() -> None:
     assert (pm.world.trials, t12.world.trials) == (6, 12)
     assert dataclasses.replace(pm.world, trials=12) == t12.world
     assert (t12.model, t12.species, t12.evaluation) == (pm.model, pm.species, pm.evaluation)
-    assert (t12.epochs, t12.seed, t12.tasks, t12.measures) == (
-        pm.epochs,
-        pm.seed,
-        pm.tasks,
-        pm.measures,
-    )
+    assert (t12.epochs, t12.seed, t12.measures) == (pm.epochs, pm.seed, pm.measures)
+    # A task is a strategy per pair (two pairs a trial): the same strategy, twice the pairs.
+    assert {t: s[:12] for t, s in t12.tasks.items()} == pm.tasks
+    assert {t: set(s) for t, s in t12.tasks.items()} == {t: set(s) for t, s in pm.tasks.items()}
 
 
 def test_epoch_budget_by_hand() -> None:

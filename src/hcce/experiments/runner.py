@@ -33,7 +33,8 @@ def builtin_experiments() -> list[str]:
 def resolve_experiment(name_or_path: str | Path) -> Experiment:
     """A path to an experiment file, or the name of a shipped one (``hcce run motor``)."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    # A directory (a run named like its experiment: runs/wm-ss) is not an experiment file.
+    if path.suffix == ".toml" or path.is_file():
         return load_experiment(path)
     file = resources.files(__package__) / BUILTIN / f"{name_or_path}.toml"
     if not file.is_file():
