@@ -67,7 +67,7 @@ def _sources(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise ValueError(f"--source {item!r}: expected NAME=PATH")
+            raise ValueError(f"--source {item!r}: expected NAME=RUN_DIR or NAME=CHAMPION")
         out[name] = path
     return out
 
@@ -142,7 +142,11 @@ def run(
     seed: int = typer.Option(None, help="override the experiment's seed"),
     epochs: int = typer.Option(None, min=0, help="override the number of epochs"),
     brain: str = typer.Option(None, help="brain step: auto, jax or native (C++ kernel)"),
-    source: list[str] = typer.Option([], help="NAME=RUN_DIR for a source run (repeatable)"),
+    source: list[str] = typer.Option(
+        [],
+        help="NAME=RUN_DIR of a source run, or NAME=CHAMPION: a champion file or shipped name "
+        "(repeatable)",
+    ),
     resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
     backend: str = typer.Option("local", help="evaluation backend: local or ray"),
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),

@@ -153,3 +153,58 @@ def test_a_finished_run_goes_on_in_a_copy(tmp_path: Path) -> None:
     for name, array in a.arrays.items():
         assert np.array_equal(array, b.arrays[name], equal_nan=True), name
     assert len(copy.metrics().epochs()["epoch"]) == 3  # the copied epochs and the new one
+
+
+def test_a_champion_alone_is_a_source(tmp_path: Path, monkeypatch) -> None:
+    # Stage 2 from stage 1's champion file (as from a shipped one): frozen species are the
+    # champion's individuals, a seeded one starts as copies of it; resume finds it again.
+    from typer.testing import CliRunner
+
+    from hcce.cli import app
+    from hcce.experiments.build import build_species
+    from hcce.experiments.runner import load_source, resolve_experiment, run_experiment
+
+    first = tmp_path / "first"
+    run_experiment(write(tmp_path, "s1", STAGE_1.replace("epochs = 2", "epochs = 1")), first)
+    champion = store.load_champion(first)
+    source = load_source("s1", first / "champion.npz")
+    stage_2 = write(tmp_path, "s2", STAGE_2)
+    specs = {s.name: s for s in build_species(resolve_experiment(stage_2), {"s1": source})}
+    for frozen in ("A", "distance->A", "light->A"):  # under G, frozen "one" from s1
+        assert specs[frozen].size == 1
+        assert np.array_equal(specs[frozen].seed_population[0], champion.genomes[frozen])
+    seeded = specs["SC"].seed_population  # seed = { run = "s1" }: copies of the champion's SC
+    assert seeded.shape[0] == specs["SC"].size
+    assert np.array_equal(seeded, np.broadcast_to(champion.genomes["SC"], seeded.shape))
+
+    out = tmp_path / "runs" / "s2"
+
+    def stop(*_args, **_kwargs):
+        raise KeyboardInterrupt  # killed after the first epoch
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(stage_2, out, sources={"s1": first / "champion.npz"}, on_epoch=stop)
+    recorded = store.RunDir.open(out).info["meta"]["source_dirs"]
+    assert recorded == {"s1": str((first / "champion.npz").resolve())}
+    monkeypatch.chdir(tmp_path / "runs")  # resume from elsewhere: the path is absolute
+    result = CliRunner().invoke(app, ["resume", str(out)])
+    assert result.exit_code == 0, result.output
+    assert store.RunDir.open(out).status == "finished"
+
+
+def test_a_shipped_champion_source_is_recorded_by_name(tmp_path: Path, monkeypatch) -> None:
+    from hcce.experiments.runner import load_source, source_location
+
+    monkeypatch.chdir(tmp_path)
+    assert source_location("wm-ss") == "shipped:wm-ss"
+    (tmp_path / "wm-ss").mkdir()  # a run directory of that name here is what is meant
+    assert source_location("wm-ss") == str((tmp_path / "wm-ss").resolve())
+    source = load_source("wm-ss", "shipped:wm-ss")
+    champion = store.load_champion("shipped:wm-ss")  # not the directory of that name here
+    assert source.members["CG2"] == ("PFC", "PPC->PFC", "PFC->M1")
+    assert np.array_equal(source.populations["PFC"][0], champion.genomes["PFC"])
+    assert not source.populations["CG2"].any()  # every member a population of one: ID 0
+    with pytest.raises(ValueError, match="nope: no champion file, run directory or shipped"):
+        store.load_champion("shipped:nope")
+    with pytest.raises(ValueError, match=r"no run directory or champion file at .*nowhere"):
+        load_source("wm-ss", tmp_path / "nowhere")

@@ -3,7 +3,11 @@ checkpoints and metrics, champion by re-evaluation (DESIGN §6–§8).
 
 Source runs named in an experiment (``seed = { run = "motor" }``, ``from = "wm-ss"``) are run
 directories: given explicitly (``sources={"motor": PATH}``), else the sibling directory of that
-name next to the output directory (so ``runs/demo/wm-ss`` finds ``runs/demo/motor``).
+name next to the output directory (so ``runs/demo/wm-ss`` finds ``runs/demo/motor``). A source
+may also be a champion alone (a champion file, or a shipped champion's name such as ``wm-ss``):
+each of its species is then a population of one, the champion's individual, so a frozen species
+is that individual and a seeded one starts as copies of it (``hcce run redesign-pm-t12
+--source wm-ss=wm-ss`` on a fresh install, without re-running stage 1).
 """
 
 from __future__ import annotations
@@ -15,12 +19,19 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from hcce import coevo, parallel, store
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, measure_names
-from hcce.experiments.spec import Experiment, ExperimentError, load_experiment
+from hcce.experiments.spec import (
+    Experiment,
+    ExperimentError,
+    experiment_from_text,
+    load_experiment,
+)
 
 BUILTIN = "builtin"
 
@@ -48,10 +59,32 @@ def source_runs(exp: Experiment) -> set[str]:
     return {d.seed_run or d.from_run for d in exp.species if d.seed_run or d.from_run}
 
 
-def load_source(name: str, path: Path) -> Source:
-    """An earlier run's final populations and champion."""
+def source_location(given: str | Path) -> str:
+    """Where a source is read from, as recorded in the run for ``hcce resume``: an existing
+    path made absolute, else a shipped champion's name as ``shipped:NAME``."""
+    text = str(given)
+    if text.startswith(store.SHIPPED) or Path(text).exists():
+        return text if text.startswith(store.SHIPPED) else str(Path(text).resolve())
+    if text in store.shipped_champions():
+        return store.SHIPPED + text
+    return str(Path(text).resolve())  # missing: load_source names it
+
+
+def load_source(name: str, where: str | Path) -> Source:
+    """An earlier run's final populations and champion, or a champion alone (a champion
+    file, a shipped champion's name, or ``shipped:NAME``)."""
+    text = str(where)
+    path = Path(text)
+    if text.startswith(store.SHIPPED):
+        return champion_source(name, text)
+    if path.is_file() or (not path.exists() and text in store.shipped_champions()):
+        return champion_source(name, text)
     if not path.is_dir():
-        raise ExperimentError(f"source run {name!r}: no run directory at {path}")
+        shipped = ", ".join(store.shipped_champions()) or "none"
+        raise ExperimentError(
+            f"source run {name!r}: no run directory or champion file at {path} "
+            f"(shipped champions: {shipped})"
+        )
     run = store.RunDir.open(path)
     latest = run.load_latest()
     if latest is None:
@@ -66,9 +99,32 @@ def load_source(name: str, path: Path) -> Source:
     return Source(name=name, populations=pops, fitness=fitness, members=members, champion=champion)
 
 
-def source_dirs(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict[str, Path]:
-    """Each source run's directory: given, else the sibling of ``out`` named after it."""
-    return {name: Path(given.get(name, out.parent / name)) for name in sorted(source_runs(exp))}
+def champion_source(name: str, champion: str | Path) -> Source:
+    """A champion as a source: every species a population of one (its individual), a CG's ID
+    genes pointing at row 0 of each member; the CG members from the champion's experiment."""
+    champ = store.load_champion(champion)
+    text = (champ.record.get("meta") or {}).get("experiment_text")
+    if not text:
+        raise ExperimentError(
+            f"source {name!r}: champion {champ.source} does not record its experiment, "
+            "so its CG members are unknown"
+        )
+    exp = experiment_from_text(text, f"{champ.source} (its experiment)")
+    members = {d.name: tuple(d.members) for d in exp.species if d.kind == "cg"}
+    pops = {
+        s: (np.zeros_like(g) if s in members else np.asarray(g))[None]
+        for s, g in champ.genomes.items()
+    }
+    return Source(name=name, populations=pops, fitness={}, members=members, champion=champ.genomes)
+
+
+def source_dirs(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict[str, str]:
+    """Where each source is read from (:func:`source_location`): given, else the sibling of
+    ``out`` named after it."""
+    return {
+        name: source_location(given.get(name, out.parent / name))
+        for name in sorted(source_runs(exp))
+    }
 
 
 def resolve_sources(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict:
@@ -135,9 +191,7 @@ def run_experiment(
         "epochs": n_epochs,
         "sources": sorted(source_runs(exp)),
         # where they were read from, so `hcce resume` finds them again
-        "source_dirs": {
-            n: str(p.resolve()) for n, p in source_dirs(exp, out, sources or {}).items()
-        },
+        "source_dirs": source_dirs(exp, out, sources or {}),
         "source_species": present,
     }
     start = time.perf_counter()

@@ -19,7 +19,14 @@ SQLite. Every write is atomic (temp file, fsync, rename); every failure is a one
         best = run.metrics().species("top")["best"]
 """
 
-from .champion import ChampionFile, champion_path, load_champion, save_champion, shipped_champions
+from .champion import (
+    SHIPPED,
+    ChampionFile,
+    champion_path,
+    load_champion,
+    save_champion,
+    shipped_champions,
+)
 from .checkpoints import Checkpoint, Checkpoints, KeepPolicy
 from .ecosystem import (
     champion_data,
@@ -35,6 +42,7 @@ from .metrics import Metrics
 from .rundir import RunDir
 
 __all__ = [
+    "SHIPPED",
     "ChampionFile",
     "Checkpoint",
     "Checkpoints",

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -147,6 +148,9 @@ def save_champion(
     return npz
 
 
+SHIPPED = "shipped:"  # prefix naming a shipped champion explicitly
+
+
 def _package_dir() -> Traversable:
     return resources.files("hcce").joinpath(PACKAGE_DIR)
 
@@ -160,7 +164,14 @@ def shipped_champions() -> list[str]:
 
 
 def _locate(name_or_path: str | Path) -> tuple[Location, str]:
-    """(directory, stem) of a champion."""
+    """(directory, stem) of a champion; ``shipped:NAME`` is the shipped one even where a file
+    or directory of that name is at hand."""
+    text = str(name_or_path)
+    if text.startswith(SHIPPED):
+        name = text[len(SHIPPED) :]
+        if name and _package_dir().joinpath(name + ".npz").is_file():
+            return _package_dir(), name
+        return _locate_failed(name or text)
     p = Path(name_or_path)
     if p.is_dir():
         if not (p / CHAMPION).exists():
@@ -173,12 +184,15 @@ def _locate(name_or_path: str | Path) -> tuple[Location, str]:
         return p.parent, p.stem
     if p.with_name(p.name + ".npz").is_file():
         return p.parent, p.name
-    text = str(name_or_path)
     if p.suffix in (".npz", ".json") or "/" in text or "\\" in text or text in ("", ".", ".."):
         raise fail(p, "no such champion file or run directory")
     d = _package_dir()
     if d.joinpath(text + ".npz").is_file():
         return d, text
+    return _locate_failed(text)
+
+
+def _locate_failed(text: str) -> NoReturn:
     shipped = shipped_champions()
     raise StoreError(
         f"{text}: no champion file, run directory or shipped champion of that name "
