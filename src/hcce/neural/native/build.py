@@ -55,16 +55,17 @@ def _cpu_flags() -> str:
 
 
 def native_vector(cpu_flags: str) -> int:
-    """Rows per kernel tile: the float32 width of the widest SIMD unit the CPU has, unless
-    ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (for benchmarks)."""
+    """Rows per kernel tile: 8 (AVX2's float32 width) where the CPU has AVX2, AVX-512 machines
+    included, else 4, unless ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (for benchmarks).
+    Why not 16 on AVX-512: measured on an AVX-512 Xeon (docs/performance.md, session 6), a real
+    stage-2 epoch ran 303,661 assembly-steps/s at 8 lanes against 274,589 at 16 (tiles only
+    266,126 against 235,159): twice the tiles per chunk, and no 512-bit clock penalty."""
     env = os.environ.get("HCCE_VECTOR")
     if env:
         if env not in ("4", "8", "16"):
             raise ValueError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
         return int(env)
     words = set(cpu_flags.split())
-    if "avx512f" in words:
-        return 16
     if "avx2" in words:
         return 8
     return 4
@@ -136,7 +137,7 @@ def load() -> ctypes.CDLL:
 
 
 def vector_width() -> int:
-    """Rows per tile for the kernel: the machine's float32 SIMD width (or ``HCCE_VECTOR``)."""
+    """Rows per tile for the kernel (:func:`native_vector`)."""
     return native_vector(_cpu_flags())
 
 
