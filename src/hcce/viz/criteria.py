@@ -61,7 +61,8 @@ def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     head = [
         "run",
         "task",
-        *(f"trial {i + 1}" for i in range(t)),
+        # Past six trials only the number: 12 trial columns must fit an 80-column terminal.
+        *((f"trial {i + 1}" if t <= 6 else str(i + 1)) for i in range(t)),
         "pairs correct",
         f"from trial {result['from_trial']}",
         "seed",
