@@ -244,6 +244,9 @@ def replay(
     trace: Path = typer.Option(None, help="write the per-step record to this .npz"),
     figure: Path = typer.Option(None, help="draw the paper's Fig. 5/6 layout to this file"),
     as_json: bool = typer.Option(False, "--json", help="print the numbers as JSON"),
+    trials: int = typer.Option(
+        None, min=1, help="trials per lifetime (default: the champion's experiment's T)"
+    ),
 ) -> None:
     """Run fresh lifetimes of a champion and print per-trial correctness and the measures."""
     import numpy as np
@@ -252,6 +255,8 @@ def replay(
     from hcce.experiments.criteria import parse_task
 
     champ = rp.load(champion)
+    if trials is not None:
+        champ = rp.with_trials(champ, trials)
     schedule = parse_task(task)
     result = rp.replay(champ, schedule, lifetimes, seed, tuple(lesion), brain, trace=True)
     label = result.task if isinstance(schedule, str) else task  # os:6,ss:6, not os>os>...
@@ -277,8 +282,9 @@ def replay(
         return
     table = Table(title=f"{champ.source}: {label.upper()} rewards, {lifetimes} lifetimes")
     table.add_column("lifetime")
-    for t in range(result.trial_correct.shape[1]):
-        table.add_column(f"trial {t + 1}", justify="center")
+    n_trials = result.trial_correct.shape[1]
+    for t in range(n_trials):  # past six trials only the number, so that 12 fit 80 columns
+        table.add_column(f"trial {t + 1}" if n_trials <= 6 else str(t + 1), justify="center")
     for k, row in enumerate(result.trial_correct):
         table.add_row(str(k), *("✓" if c else "·" for c in row))
     table.add_row("success", *(f"{x:.0%}" for x in success))

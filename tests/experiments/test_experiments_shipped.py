@@ -10,7 +10,7 @@ from hcce.experiments import replay as rp
 
 
 def test_shipped_champions_are_listed() -> None:
-    assert {"motor", "wm-ss", "wm-os"} <= set(store.shipped_champions())
+    assert {"motor", "wm-ss", "wm-os", "redesign"} <= set(store.shipped_champions())
 
 
 def test_motor_champion_reaches_an_arm_in_every_pair() -> None:
@@ -35,3 +35,17 @@ def test_wm_os_champion_answers_every_pair_from_memory() -> None:
     assert np.all(opposite.measures["E_wm"] > 0.5)
     other = rp.replay(champ, "ss", lifetimes=3, seed=13, trace=False)
     assert not other.trial_correct.any()  # under SS rewards it keeps its inborn answer
+
+
+def test_redesign_champion_learns_both_strategies_from_reward() -> None:
+    # Issue 7, stage 2: one structure, the reward decides; from the third trial on correct in
+    # >= 90% of 50 lifetimes (docs/reproduction.md: OS 94%, SS 100% at the paper's T = 6).
+    champ = rp.with_trials(rp.load("redesign"), 6)
+    from_third = {}
+    for task in ("os", "ss"):
+        result = rp.replay(champ, task, lifetimes=8, seed=14, trace=False)
+        from_third[task] = result.trial_correct[:, 2:].all(1).mean()
+        assert not result.trial_correct[:, 0].all()  # trial 1 is a guess: it has to learn
+    assert from_third["os"] >= 0.75 and from_third["ss"] >= 0.75
+    silenced = rp.replay(champ, "os", lifetimes=8, seed=14, lesion=("VTA",), trace=False)
+    assert silenced.trial_correct[:, 2:].all(1).mean() <= 0.25  # no reward signal: no switch
