@@ -253,6 +253,7 @@ def replay(
 
     from hcce.experiments import replay as rp
     from hcce.experiments.criteria import parse_task
+    from hcce.viz.criteria import trial_label
 
     champ = rp.load(champion)
     if trials is not None:
@@ -283,8 +284,8 @@ def replay(
     table = Table(title=f"{champ.source}: {label.upper()} rewards, {lifetimes} lifetimes")
     table.add_column("lifetime")
     n_trials = result.trial_correct.shape[1]
-    for t in range(n_trials):  # past six trials only the number, so that 12 fit 80 columns
-        table.add_column(f"trial {t + 1}" if n_trials <= 6 else str(t + 1), justify="center")
+    for t in range(n_trials):
+        table.add_column(trial_label(t, n_trials), justify="center")
     for k, row in enumerate(result.trial_correct):
         table.add_row(str(k), *("✓" if c else "·" for c in row))
     table.add_row("success", *(f"{x:.0%}" for x in success))

@@ -63,22 +63,19 @@ def source_location(given: str | Path) -> str:
     """Where a source is read from, as recorded in the run for ``hcce resume``: an existing
     path made absolute, else a shipped champion's name as ``shipped:NAME``."""
     text = str(given)
-    if text.startswith(store.SHIPPED) or Path(text).exists():
-        return text if text.startswith(store.SHIPPED) else str(Path(text).resolve())
-    if text in store.shipped_champions():
+    if text.startswith(store.SHIPPED):
+        return text
+    if not Path(text).exists() and text in store.shipped_champions():
         return store.SHIPPED + text
-    return str(Path(text).resolve())  # missing: load_source names it
+    return str(Path(text).resolve())  # a missing path: load_source names it
 
 
 def load_source(name: str, where: str | Path) -> Source:
-    """An earlier run's final populations and champion, or a champion alone (a champion
-    file, a shipped champion's name, or ``shipped:NAME``)."""
-    text = str(where)
-    path = Path(text)
-    if text.startswith(store.SHIPPED):
-        return champion_source(name, text)
-    if path.is_file() or (not path.exists() and text in store.shipped_champions()):
-        return champion_source(name, text)
+    """An earlier run's final populations and champion, or a champion alone (a champion file
+    or ``shipped:NAME``), from a location as :func:`source_location` gives it."""
+    path = Path(where)
+    if str(where).startswith(store.SHIPPED) or path.is_file():
+        return champion_source(name, where)
     if not path.is_dir():
         shipped = ", ".join(store.shipped_champions()) or "none"
         raise ExperimentError(

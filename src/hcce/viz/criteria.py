@@ -29,6 +29,12 @@ def _runs(result: dict) -> list[tuple[str, dict]]:
     return [(label, run) for label, run in runs if run]
 
 
+def trial_label(index: int, trials: int) -> str:
+    """Column head of trial ``index`` (from 0) of ``trials``: past six trials only the number,
+    so that 12 trial columns fit an 80-column terminal."""
+    return f"trial {index + 1}" if trials <= 6 else str(index + 1)
+
+
 def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     """(title, header, rows) of every table of a :func:`criteria` result."""
     mark = {True: "PASS", False: "FAIL", None: "n/a"}
@@ -61,8 +67,7 @@ def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     head = [
         "run",
         "task",
-        # Past six trials only the number: 12 trial columns must fit an 80-column terminal.
-        *((f"trial {i + 1}" if t <= 6 else str(i + 1)) for i in range(t)),
+        *(trial_label(i, t) for i in range(t)),
         "pairs correct",
         f"from trial {result['from_trial']}",
         "seed",
