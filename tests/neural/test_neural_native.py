@@ -163,3 +163,40 @@ def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
     for name in ("P", "M"):
         for x, y in zip(state.weights[name], back.weights[name], strict=True):
             np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("vector", [4, 8])
+def test_rows_sorted_by_live_count_give_the_row_order_numbers(vector) -> None:
+    # The tile path takes an agent's rows by live count: fewer slots read, and every row's
+    # drive and update the same terms in the same order as in row order, so a lifetime gives
+    # identical motors, activations and live weights either way.
+    rng, _, params, _ = _setup(17, vector=vector)
+    sorted_, plain = (native_params(params, vector, sort_rows=s) for s in (True, False))
+    order = np.asarray(sorted_.rows)
+    assert (order != np.asarray(plain.rows)).any()
+    meta = sorted_.layout.agent_meta
+    for a in range(2):  # per assembly a permutation of each agent's E rows, and of its I rows
+        n_e, n_i, act_off = meta[8 * a], meta[8 * a + 1], meta[8 * a + 5]
+        rows_e, rows_i = -(-n_e // vector) * vector, -(-n_i // vector) * vector
+        for lo, hi in ((0, rows_e), (rows_e, rows_e + rows_i)):
+            block = np.sort(order[:, act_off + lo : act_off + hi], axis=-1)
+            np.testing.assert_array_equal(block, np.broadcast_to(np.arange(lo, hi), block.shape))
+    assert int(sorted_.counts.sum()) < int(plain.counts.sum())
+    seq = jnp.asarray(rng.random((60, B, SMALL.n_sensor_inputs)), jnp.float32)
+    lesion = jnp.asarray(rng.random((B, 2)) < 0.2, jnp.float32)
+    run = jax.jit(native_simulate)
+    outs = [run(n, native_init(n, params), seq, lesion) for n in (sorted_, plain)]
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+    backs = [to_network_state(n, o[0]) for n, o in zip((sorted_, plain), outs, strict=True)]
+    for name in ("P", "M"):
+        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
+            np.testing.assert_array_equal(a, c)
+        for s, coef in enumerate(params.agents[name].coef):
+            live = np.asarray(coef) != 0
+            w_sorted, w_plain = (np.asarray(x.weights[name][s])[live] for x in backs)
+            np.testing.assert_array_equal(w_sorted, w_plain)
+    state = random_state(params, rng)  # the layout round trip is exact sorted too
+    back = to_network_state(sorted_, to_native_state(sorted_, state))
+    for name in ("P", "M"):
+        for x, y in zip(state.weights[name], back.weights[name], strict=True):
+            np.testing.assert_array_equal(x, y)

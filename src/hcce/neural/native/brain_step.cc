@@ -19,6 +19,10 @@
 //   acts   : per agent a_E then a_I, each padded to whole tiles;
 //   sensors: the readings; lesion: one value per agent (1 = silenced).
 //   modes  : int32 per agent, 1 where the assembly's group takes the group path (below).
+//   rows   : int16, per position of acts, the agent's row that lane computes in the tile path.
+// The tile path takes an agent's E rows, and its I rows, in the order of their live counts
+// (descending, per assembly), so that rows with similar counts share a tile and fewer padded
+// slots are read: lane l of tile t computes row rows[t V + l]; acts stay in row order.
 // hcce.neural.native.step builds these buffers (and documents the packing).
 //
 // Group path. Assemblies come in groups of V consecutive ones (the threads take whole
@@ -68,6 +72,7 @@ struct Assembly {
   const float* sensors;
   const float* lesion;
   const int32_t* modes;  // per agent: 1 = its group takes the group path
+  const int16_t* rows;   // per act position of the tile path: the row it computes (below)
 };
 
 struct Scratch {
@@ -299,9 +304,13 @@ struct Kernel {
       const vf alpha = splat(pop_par[tgt * 3]), beta = splat(pop_par[tgt * 3 + 1]);
       const vf theta = splat(pop_par[tgt * 3 + 2]);
       const vf target = 1.0f / (1.0f + vexp(-beta * (h - theta)));
-      float* act = g.acts + ag.act_off + t * V;
-      const vf y = load(act) + alpha * (target - load(act));
-      store(act, y);
+      // This tile's rows (a permutation of the agent's rows): their activations at t, then
+      // at t + 1 in place (the presynaptic values were copied above).
+      float* act = g.acts + ag.act_off;
+      const int16_t* row = g.rows + ag.act_off + t * V;
+      const vf a_old = gather(act, row);
+      const vf y = a_old + alpha * (target - a_old);
+      for (int l = 0; l < V; ++l) act[row[l]] = y[l];
       if (!learn) continue;
       for (int set = 0; set < 3; ++set) {
         const int64_t first = set_start[set] * V, n = count[set];
@@ -438,6 +447,7 @@ struct Kernel {
 
 ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
                          ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::S32> modes,
+                         ffi::Buffer<ffi::S16> rows,
                          ffi::Buffer<ffi::F32> weights_in, ffi::Buffer<ffi::F32> acts_in,
                          ffi::Buffer<ffi::F32> sensors, ffi::Buffer<ffi::F32> lesion,
                          ffi::ResultBuffer<ffi::F32> weights_out,
@@ -460,6 +470,8 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
     return ffi::Error::InvalidArgument("hcce brain step: cols do not match the weights");
   if (modes.dimensions()[1] != n_agents)
     return ffi::Error::InvalidArgument("hcce brain step: modes do not match the agents");
+  if (rows.dimensions()[1] != n_act)
+    return ffi::Error::InvalidArgument("hcce brain step: rows do not match the activations");
   std::vector<Agent> agents(n_agents);
   int64_t n_e_total = 0, max_pre = 0, tiles = 0;
   for (int64_t a = 0; a < n_agents; ++a) {
@@ -493,7 +505,8 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
         lanes[l] = Assembly{consts.typed_data() + b * n_const, cols.typed_data() + b * n_w,
                             counts.typed_data() + b * n_counts, w + b * n_w,
                             act + b * n_act, sensors.typed_data() + b * n_sens,
-                            lesion.typed_data() + b * n_agents, modes.typed_data() + b * n_agents};
+                            lesion.typed_data() + b * n_agents, modes.typed_data() + b * n_agents,
+                            rows.typed_data() + b * n_act};
       }
       if (vector == 4)
         Kernel<4>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
@@ -514,6 +527,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceBrainStep, BrainStepImpl,
                                   .Arg<ffi::Buffer<ffi::S16>>()
                                   .Arg<ffi::Buffer<ffi::S32>>()
                                   .Arg<ffi::Buffer<ffi::S32>>()
+                                  .Arg<ffi::Buffer<ffi::S16>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()
                                   .Arg<ffi::Buffer<ffi::F32>>()

@@ -13,6 +13,14 @@ synapse set (eta, five rule coefficients, three selectors) and alpha, beta, thet
 ``acts`` holds a_E then a_I per agent, each padded to whole tiles. The packing is computed
 once per lifetime, inside the jitted rollout, within each agent's region of the buffers.
 
+Row order: the tiles take an agent's E rows, and its I rows, sorted by their live synapse
+counts (descending, stable, per assembly): rows with similar counts share a tile, so a tile's
+count pads fewer short rows (the kernel read 59% useful lanes in row order, 67% sorted, on
+the stage-2 model). ``rows`` maps each tile position to the row it holds; ``acts`` stay in
+row order (the kernel reads and writes a tile's activations through ``rows``), so nothing
+outside the kernel sees the order, and a row's drive sums the same terms in the same order:
+the same numbers bit for bit.
+
 Group path: where a group of V consecutive assemblies (a full group) shares an agent's rule
 forms and the union of its lanes' live synapses needs fewer vector slots than their tiles,
 the group's regions of that agent hold instead, lane-minor across the V regions, one vector
@@ -80,6 +88,8 @@ def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
         n_pre = n_a + agent.n_e + agent.n_i
         if n_pre > np.iinfo(np.int16).max:
             raise ValueError(f"agent {agent.name!r}: {n_pre} presynaptic inputs (at most 32767)")
+        if n_tiles * vector > np.iinfo(np.int16).max:
+            raise ValueError(f"agent {agent.name!r}: {agent.n_e + agent.n_i} neurons (too many)")
         agent_meta += [agent.n_e, agent.n_i, n_a, c_off, w_off, act_off, len(link_meta) // 2]
         agent_meta.append(len(links))
         for lk in links:
@@ -102,6 +112,8 @@ class NativeParams:
     modes: jax.Array  # [B, n_agents] int32: 1 where the assembly's group takes the group path
     slots: jax.Array  # [B, n_weights] int32: where each dense tile slot is in the packed
     #                   buffers, as an index into all of them flattened ([B * n_weights])
+    rows: jax.Array  # [B, n_acts] int16: per tile position, the agent's row (index into its
+    #                  acts) that the tile path computes there
     layout: TileLayout
     spec: NetworkSpec
 
@@ -113,7 +125,7 @@ class NativeState:
 
 
 jax.tree_util.register_dataclass(
-    NativeParams, ["consts", "cols", "counts", "modes", "slots"], ["layout", "spec"]
+    NativeParams, ["consts", "cols", "counts", "modes", "slots", "rows"], ["layout", "spec"]
 )
 jax.tree_util.register_dataclass(NativeState, ["weights", "acts"], [])
 
@@ -177,8 +189,24 @@ def _permute(rows: jax.Array, orders, cuts) -> jax.Array:
     )
 
 
+def _take_rows(x: jax.Array, rows: jax.Array) -> jax.Array:
+    """``x [B, R, ...]`` with its rows in the order ``rows [B, R]``."""
+    index = rows.reshape(rows.shape + (1,) * (x.ndim - 2))
+    return jnp.take_along_axis(x, index, axis=1)
+
+
+def _row_order(live: jax.Array, n_e: int, vector: int) -> jax.Array:
+    """``[B, R]``: the E rows, then the I rows, each by live count descending (stable)."""
+    rows_e = _tiles(n_e, vector) * vector
+    total = live.sum(-1)
+    order_e = jnp.argsort(-total[:, :rows_e], axis=-1, stable=True)
+    order_i = jnp.argsort(-total[:, rows_e:], axis=-1, stable=True) + rows_e
+    return jnp.concatenate([order_e, order_i], axis=-1).astype(jnp.int32)
+
+
 def _agent_orders(nparams: NativeParams):
-    """Per agent: its spec, meta and per-set row permutations (from ``cols``)."""
+    """Per agent: its spec, meta, per-set column permutations of the rows in tile order (from
+    ``cols``) and the tile order of its rows."""
     layout = nparams.layout
     dense_cols = unpack(nparams, nparams.cols).astype(jnp.int32)
     for index, agent in enumerate(nparams.spec.agents):
@@ -189,7 +217,9 @@ def _agent_orders(nparams: NativeParams):
         block = dense_cols[:, w_off : w_off + n_rows * n_pre]
         cols = _from_tiles(block, n_rows, n_pre, layout.vector)
         cuts = _set_cuts(n_a, n_e, n_i)
-        yield agent, meta, [cols[..., a:b] - a for a, b in cuts], cuts
+        act_off = meta[5]
+        rows = nparams.rows[:, act_off : act_off + n_rows].astype(jnp.int32)
+        yield agent, meta, [cols[..., a:b] - a for a, b in cuts], cuts, rows
 
 
 # A group of V assemblies takes the group path for an agent when its union of live synapses
@@ -207,12 +237,13 @@ def _rule_kinds(rule_sel: jax.Array) -> jax.Array:
 
 
 def native_params(
-    params: NetworkParams, vector: int | None = None, groups: bool = True
+    params: NetworkParams, vector: int | None = None, groups: bool = True, sort_rows: bool = True
 ) -> NativeParams:
     """The tile layout of ``params``: ``vector`` rows per tile (4, 8 or 16), by default the
     loaded kernel's native SIMD width (the fast one). ``groups``: let groups of ``vector``
     consecutive assemblies that share an agent's connectivity take the kernel's group path
-    for it (same results: the same terms summed in the same order)."""
+    for it; ``sort_rows``: tile the rows by live count (both the same results: the same terms
+    summed in the same order; off only to test and measure that)."""
     spec = params.spec
     batch = next(iter(params.agents.values())).w0.shape[0]
     v = vector or vector_width()
@@ -220,7 +251,7 @@ def native_params(
         raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
     layout = tile_layout(spec, batch, v)
     full = batch // v * v if groups else 0  # assemblies in whole groups
-    consts, cols, counts, places, rules, modes = [], [], [], [], [], []
+    consts, cols, counts, places, rules, modes, row_maps = [], [], [], [], [], [], []
     for index, agent in enumerate(spec.agents):
         w_off = _agent_meta(layout, index)[4]
         p = params.agents[agent.name]
@@ -229,8 +260,26 @@ def native_params(
         cuts = _set_cuts(n_pre - agent.n_e - agent.n_i, agent.n_e, agent.n_i)
         orders = _orders(rows, cuts)
         live = jnp.stack([(rows[..., a:b] != 0).sum(-1) for a, b in cuts], axis=-1)
-        tile_max = live.reshape(batch, -1, v, 3).max(axis=2)  # [B, tiles, 3]
         index = jnp.concatenate([o + a for o, (a, _) in zip(orders, cuts, strict=True)], -1)
+        identity = jnp.broadcast_to(jnp.arange(rows.shape[1], dtype=jnp.int32), live.shape[:2])
+        order = _row_order(live, agent.n_e, v) if sort_rows else identity
+        tile_max = _take_rows(live, order).reshape(batch, -1, v, 3).max(axis=2)  # [B, tiles, 3]
+        mode = jnp.zeros(batch, bool)
+        if full:
+            # The group path reads the rows in row order: its layout from them as they are,
+            # weighed against the sorted tiles' count.
+            owner, offset, g_count, cheaper = _group_layout(
+                rows[:full] != 0, _to_tiles(index[:full], v), tile_max[:full], cuts, v
+            )
+            # One update form per set for the whole group: the tile path's arithmetic exactly.
+            kinds = _rule_kinds(p.rule_sel[:full]).reshape(-1, v, 6)
+            use = jnp.repeat((kinds == kinds[:, :1]).all(axis=(1, 2)) & cheaper, v)
+            order = order.at[:full].set(jnp.where(use[:, None], identity[:full], order[:full]))
+            mode = mode.at[:full].set(use)
+        rows, index = _take_rows(rows, order), _take_rows(index, order)
+        orders = [_take_rows(o, order) for o in orders]
+        tile_max = _take_rows(live, order).reshape(batch, -1, v, 3).max(axis=2)
+        row_maps.append(order.astype(jnp.int16))
         sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
         pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
         consts.append(_to_tiles(_permute(rows, orders, cuts), v))
@@ -245,18 +294,10 @@ def native_params(
         local = _stable_partition(_to_tiles(_read_slots(tile_max, cuts, v), v))
         place = jnp.arange(batch, dtype=jnp.int32)[:, None] * layout.n_weights + w_off + local
         count = tile_max.reshape(batch, -1).astype(jnp.int32)
-        mode = jnp.zeros(batch, bool)
         if full:
-            owner, offset, g_count, cheaper = _group_layout(
-                rows[:full] != 0, tile_cols[:full], tile_max[:full], cuts, v
-            )
-            # One update form per set for the whole group: the tile path's arithmetic exactly.
-            kinds = _rule_kinds(p.rule_sel[:full]).reshape(-1, v, 6)
-            use = jnp.repeat((kinds == kinds[:, :1]).all(axis=(1, 2)) & cheaper, v)
             g_place = owner * layout.n_weights + w_off + offset
             place = place.at[:full].set(jnp.where(use[:, None], g_place, place[:full]))
             count = count.at[:full].set(jnp.where(use[:, None], g_count, count[:full]))
-            mode = mode.at[:full].set(use)
         places.append(place)
         counts.append(count)
         modes.append(mode)
@@ -268,6 +309,7 @@ def native_params(
         counts=jnp.concatenate(counts, axis=-1),
         modes=jnp.stack(modes, axis=-1).astype(jnp.int32),
         slots=slots,
+        rows=jnp.concatenate(row_maps, axis=-1),
         layout=layout,
         spec=spec,
     )
@@ -329,8 +371,8 @@ def _padded_acts(acts: jax.Array, n: int, vector: int) -> jax.Array:
 def to_native_state(nparams: NativeParams, state: NetworkState) -> NativeState:
     v = nparams.layout.vector
     weights, acts = [], []
-    for agent, _, orders, cuts in _agent_orders(nparams):
-        rows = _padded_rows(state.weights[agent.name], agent.n_e, agent.n_i, v)
+    for agent, _, orders, cuts, order in _agent_orders(nparams):
+        rows = _take_rows(_padded_rows(state.weights[agent.name], agent.n_e, agent.n_i, v), order)
         weights.append(_to_tiles(_permute(rows, orders, cuts), v))
         a_e, a_i = state.activations[agent.name]
         acts += [_padded_acts(a_e, agent.n_e, v), _padded_acts(a_i, agent.n_i, v)]
@@ -350,7 +392,7 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
     v = nparams.layout.vector
     activations, blocks = {}, {}
     dense_weights = unpack(nparams, nstate.weights)
-    for agent, meta, orders, cuts in _agent_orders(nparams):
+    for agent, meta, orders, cuts, order in _agent_orders(nparams):
         n_e, n_i, n_a, _, w_off, act_off = meta[:6]
         n_pre = n_a + n_e + n_i
         rows_e, rows_i = _tiles(n_e, v) * v, _tiles(n_i, v) * v
@@ -361,7 +403,7 @@ def to_network_state(nparams: NativeParams, nstate: NativeState) -> NetworkState
         flat = dense_weights[:, w_off : w_off + (rows_e + rows_i) * n_pre]
         permuted = _from_tiles(flat, rows_e + rows_i, n_pre, v)
         inverse = [_inverse(o) for o in orders]
-        rows = _permute(permuted, inverse, cuts)
+        rows = _take_rows(_permute(permuted, inverse, cuts), _inverse(order))
         blocks[agent.name] = tuple(
             rows[:, r0:r1, a:b] for r0, r1 in ((0, n_e), (rows_e, rows_e + n_i)) for a, b in cuts
         )
@@ -404,13 +446,14 @@ def native_step(
             jax.ShapeDtypeStruct(nstate.weights.shape, jnp.float32),
             jax.ShapeDtypeStruct(nstate.acts.shape, jnp.float32),
         ),
-        input_output_aliases={4: 0, 5: 1},
+        input_output_aliases={5: 0, 6: 1},
     )
     weights, acts = call(
         nparams.consts,
         nparams.cols,
         nparams.counts,
         nparams.modes,
+        nparams.rows,
         nstate.weights,
         nstate.acts,
         sensors.astype(jnp.float32),
