@@ -76,7 +76,7 @@ struct Assembly {
 };
 
 struct Scratch {
-  std::vector<float> outputs, pre, xs;
+  std::vector<float> outputs, pre, xs, tile_vecs;  // tile_vecs: a vector per tile (tile path)
   std::vector<int32_t> counts;
 };
 
@@ -268,60 +268,74 @@ struct Kernel {
     copy(j + ag.n_e, g.acts + ag.act_off + (ag.n_e + V - 1) / V * V, ag.n_i);
   }
 
-  // Tile path: one agent of one assembly, its rows in tiles of V (one row per lane).
+  // Tile path: one agent of one assembly, its rows in tiles of V (one row per lane), in three
+  // passes over the tiles: drives, activations, plasticity. A tile's activation is a long
+  // dependent chain (the sigmoid's exp and division) that its own plasticity waits for; done
+  // tile after tile the chains overlap one another instead of stalling each tile's update
+  // (measured: docs/performance.md, session 8). The same operations on the same values.
   static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs,
                           ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
     float* pre = s.pre.data();
-    float* xs = s.xs.data();
+    float* xs = s.xs.data();  // the gathered presynaptic values, at the slots' packed offsets
+    float* hs = s.tile_vecs.data();  // per tile: its drive, then its activation (V floats)
     // Presynaptic vector at t, copied before this agent's activations are overwritten.
     presynaptic(g, ag, outputs, link_meta, [pre](int64_t j, const float* src, int64_t n) {
       std::memcpy(pre + j, src, sizeof(float) * n);
     });
-    const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles_i = (ag.n_i + V - 1) / V;
-    const int64_t set_start[3] = {0, ag.n_a, ag.n_a + ag.n_e};
+    const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles = tiles_e + (ag.n_i + V - 1) / V;
     const float* set_par = g.consts + ag.c_off;
     const float* pop_par = set_par + 6 * kSetParams;
+    const int32_t* counts = g.counts + 3 * ag.tile_off;
     int64_t slot = ag.w_off;  // start of the next tile and set's slots in consts, cols, weights
-    int64_t tile = ag.tile_off;
-    for (int64_t t = 0; t < tiles_e + tiles_i; ++t, ++tile) {
-      const int tgt = t < tiles_e ? 0 : 1;
-      const int32_t* count = g.counts + 3 * tile;
-      int64_t block[3];  // where each set's slots start in the packed buffers
+    for (int64_t t = 0; t < tiles; ++t) {
       vf h = {};
       for (int set = 0; set < 3; ++set) {
-        const int64_t n = count[set], first = set_start[set] * V;
-        block[set] = slot;
+        const int64_t n = counts[3 * t + set];
         const float* c = g.consts + slot;
         const float* w = g.weights + slot;
         const int16_t* col = g.cols + slot;
+        float* x_out = xs + (slot - ag.w_off);
         for (int64_t k = 0; k < n; ++k) {
           const vf x = gather(pre, col + k * V);
-          store(xs + first + k * V, x);
+          store(x_out + k * V, x);
           h += load(c + k * V) * load(w + k * V) * x;
         }
         slot += n * V;
       }
+      store(hs + t * V, h);
+    }
+    float* act = g.acts + ag.act_off;
+    for (int64_t t = 0; t < tiles; ++t) {
+      const int tgt = t < tiles_e ? 0 : 1;
       const vf alpha = splat(pop_par[tgt * 3]), beta = splat(pop_par[tgt * 3 + 1]);
       const vf theta = splat(pop_par[tgt * 3 + 2]);
-      const vf target = 1.0f / (1.0f + vexp(-beta * (h - theta)));
+      const vf target = 1.0f / (1.0f + vexp(-beta * (load(hs + t * V) - theta)));
       // This tile's rows (a permutation of the agent's rows): their activations at t, then
       // at t + 1 in place (the presynaptic values were copied above).
-      float* act = g.acts + ag.act_off;
       const int16_t* row = g.rows + ag.act_off + t * V;
       const vf a_old = gather(act, row);
       const vf y = a_old + alpha * (target - a_old);
       for (int l = 0; l < V; ++l) act[row[l]] = y[l];
-      if (!learn) continue;
+      store(hs + t * V, y);
+    }
+    if (!learn) return;
+    slot = ag.w_off;
+    for (int64_t t = 0; t < tiles; ++t) {
+      const int tgt = t < tiles_e ? 0 : 1;
       for (int set = 0; set < 3; ++set) {
-        const int64_t first = set_start[set] * V, n = count[set];
+        const int64_t n = counts[3 * t + set];
         const float* sp = set_par + (tgt * 3 + set) * kSetParams;
+        const int64_t at = slot;
+        slot += n * V;
         if (n == 0 || sp[0] == 0.0f) continue;
+        const vf y = load(hs + t * V);
         const Rule r = rule(sp, y);
-        float* w = g.weights + block[set];
+        float* w = g.weights + at;
+        const float* x = xs + (at - ag.w_off);
         switch (rule_kind(sp[6], sp[7], sp[8])) {
-          case 2: learn_tile<true, true>(r, y, xs + first, w, n); break;
-          case 1: learn_tile<true, false>(r, y, xs + first, w, n); break;
-          default: learn_tile<false, false>(r, y, xs + first, w, n);
+          case 2: learn_tile<true, true>(r, y, x, w, n); break;
+          case 1: learn_tile<true, false>(r, y, x, w, n); break;
+          default: learn_tile<false, false>(r, y, x, w, n);
         }
       }
     }
@@ -473,13 +487,16 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
   if (rows.dimensions()[1] != n_act)
     return ffi::Error::InvalidArgument("hcce brain step: rows do not match the activations");
   std::vector<Agent> agents(n_agents);
-  int64_t n_e_total = 0, max_pre = 0, tiles = 0;
+  int64_t n_e_total = 0, max_pre = 0, tiles = 0, max_region = 0, max_tiles = 0;
   for (int64_t a = 0; a < n_agents; ++a) {
     const int64_t* m = &agent_meta[kAgentMeta * a];
     agents[a] = Agent{m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], n_e_total, tiles};
     n_e_total += m[0];
     max_pre = std::max(max_pre, m[0] + m[1] + m[2]);
-    tiles += (m[0] + vector - 1) / vector + (m[1] + vector - 1) / vector;
+    const int64_t agent_tiles = (m[0] + vector - 1) / vector + (m[1] + vector - 1) / vector;
+    tiles += agent_tiles;
+    max_tiles = std::max(max_tiles, agent_tiles);
+    max_region = std::max(max_region, agent_tiles * vector * (m[0] + m[1] + m[2]));
   }
   if (n_counts != 3 * tiles)
     return ffi::Error::InvalidArgument("hcce brain step: counts do not match the tiles");
@@ -493,8 +510,10 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
   const int64_t groups = (batch + vector - 1) / vector;
 #pragma omp parallel num_threads(static_cast<int>(std::max<int64_t>(1, std::min(threads, groups))))
   {
+    // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V]
     Scratch s{std::vector<float>((n_e_total + n_sens) * vector), std::vector<float>(max_pre),
-              std::vector<float>(max_pre * vector), std::vector<int32_t>(n_counts * vector)};
+              std::vector<float>(std::max(max_region, max_pre * vector)),
+              std::vector<float>(max_tiles * 16), std::vector<int32_t>(n_counts * vector)};
     Assembly lanes[16];
     // Assemblies differ in how many synapses are live: hand groups out one at a time.
 #pragma omp for schedule(dynamic, 1)
