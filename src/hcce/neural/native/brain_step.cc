@@ -76,7 +76,7 @@ struct Assembly {
 };
 
 struct Scratch {
-  std::vector<float> outputs, pre, xs, tile_vecs;  // tile_vecs: a vector per tile (tile path)
+  std::vector<float> outputs, pre, xs, tile_vecs;  // tile_vecs: a vector per tile or row
   std::vector<int32_t> counts;
 };
 
@@ -395,13 +395,15 @@ struct Kernel {
         }
       }
     }
-    Cursor at{lanes, ag.w_off, rows * n_pre / V};
+    // Three passes over the rows, as in the tile path: drives, activations, plasticity.
+    float* hs = s.tile_vecs.data();  // per row: its drive, then its activation (V floats)
+    const Cursor agent_start{lanes, ag.w_off, rows * n_pre / V};
+    Cursor at = agent_start;
+    // A padding row (no synapses) only fills a tile: its activation is never read.
+    auto padding = [&](int64_t row) { return row >= (row < rows_e ? ag.n_e : rows_e + ag.n_i); };
     for (int64_t row = 0; row < rows; ++row) {
-      const int tgt = row < rows_e ? 0 : 1;
+      if (padding(row)) continue;
       const int32_t* n = counts + 3 * row;
-      // A padding row (no synapses) only fills a tile: its activation is never read.
-      if (row >= (tgt == 0 ? ag.n_e : rows_e + ag.n_i)) continue;
-      const Cursor row_start = at;
       vf h = {};
       for (int set = 0; set < 3; ++set)
         at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
@@ -410,13 +412,25 @@ struct Kernel {
             h += load(c + k * V) * load(w + k * V) * x;
           }
         });
+      store(hs + row * V, h);
+    }
+    for (int64_t row = 0; row < rows; ++row) {
+      if (padding(row)) continue;
+      const int tgt = row < rows_e ? 0 : 1;
       vf a_old;
       for (int l = 0; l < V; ++l) a_old[l] = lanes[l].acts[ag.act_off + row];
-      const vf target = 1.0f / (1.0f + vexp(-pop[tgt][1] * (h - pop[tgt][2])));
+      const vf target = 1.0f / (1.0f + vexp(-pop[tgt][1] * (load(hs + row * V) - pop[tgt][2])));
       const vf y = a_old + pop[tgt][0] * (target - a_old);
       for (int l = 0; l < V; ++l) lanes[l].acts[ag.act_off + row] = y[l];
-      if (!learn) continue;
-      at = row_start;
+      store(hs + row * V, y);
+    }
+    if (!learn) return;
+    at = agent_start;
+    for (int64_t row = 0; row < rows; ++row) {
+      if (padding(row)) continue;
+      const int tgt = row < rows_e ? 0 : 1;
+      const int32_t* n = counts + 3 * row;
+      const vf y = load(hs + row * V);
       for (int set = 0; set < 3; ++set) {
         if (n[set] == 0 || !any[tgt][set]) {
           at.run(n[set], [](const float*, const int16_t*, float*, int64_t) {});
@@ -513,7 +527,8 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
     // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V]
     Scratch s{std::vector<float>((n_e_total + n_sens) * vector), std::vector<float>(max_pre),
               std::vector<float>(std::max(max_region, max_pre * vector)),
-              std::vector<float>(max_tiles * 16), std::vector<int32_t>(n_counts * vector)};
+              std::vector<float>(max_tiles * vector * vector),
+              std::vector<int32_t>(n_counts * vector)};
     Assembly lanes[16];
     // Assemblies differ in how many synapses are live: hand groups out one at a time.
 #pragma omp for schedule(dynamic, 1)
