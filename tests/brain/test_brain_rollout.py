@@ -169,3 +169,15 @@ def test_scans_of_sub_batches_change_nothing(backend, groups) -> None:
     for name in ("sum", "last"):
         np.testing.assert_array_equal(np.asarray(whole[name]), np.asarray(parts[name]))
     assert np.unique(np.asarray(whole["sum"])).size > 1  # the assemblies differ
+
+
+def test_device_memory_budget_reads_an_accelerator_and_not_a_cpu() -> None:
+    from types import SimpleNamespace
+
+    from hcce.brain.rollout import device_memory_budget
+
+    assert device_memory_budget() is None  # the test machine's CPU reports no memory to fill
+    gpu = SimpleNamespace(platform="gpu", memory_stats=lambda: {"bytes_limit": 80_000_000_000})
+    assert device_memory_budget(0.5, gpu) == 40_000_000_000
+    bare = SimpleNamespace(platform="gpu", memory_stats=lambda: None)
+    assert device_memory_budget(0.5, bare) is None

@@ -180,3 +180,26 @@ def test_new_members_of_a_seeded_cg_are_labelled_new() -> None:
     assert declared["H"] == declared["B"] == "seeded from s1"
     assert known["B"] == "new (not in s1)" and known["SC"] == "seeded from s1"
     assert known["A"] == "frozen (one) from s1"
+
+
+def test_an_accelerator_chunk_is_the_largest_that_fits_its_memory() -> None:
+    """On a device with memory to fill, the evaluation chunk grows in multiples of the
+    configured one while XLA's memory analysis of the compiled rollout fits the budget; on a
+    CPU (no budget) it is the configured one. Oracle: the compiled program at the chosen size
+    fits, one chunk more does not (or the epoch's bound stopped it)."""
+    from hcce.experiments.evaluator import Evaluator
+    from hcce.experiments.runner import evaluation_chunk
+
+    exp = experiment_from_text(STAGE_1, "s1")
+    evaluate = Evaluator(exp, "jax")
+    chunk = exp.evaluation.chunk_size
+    assert evaluation_chunk(exp, evaluate, None) == chunk
+    one, two = evaluate.memory_bytes(chunk), evaluate.memory_bytes(2 * chunk)
+    assert one < two < 3 * one  # memory grows with the batch, about linearly
+    budget = one + 2 * (two - one) + (two - one) // 2  # room for three chunks and a half
+    picked = evaluation_chunk(exp, evaluate, budget)
+    assert picked == 3 * chunk
+    assert evaluate.memory_bytes(picked) <= budget < evaluate.memory_bytes(picked + chunk)
+    assert evaluation_chunk(exp, evaluate, one // 2) == chunk  # never below the configured
+    cap = epoch_budget(exp)["max_evaluations"]
+    assert evaluation_chunk(exp, evaluate, 10**15) == -(-cap // chunk) * chunk

@@ -252,3 +252,34 @@ def run_lifetimes(
         return lifetimes_jit(params, keys, schedule, lesion, config, reducer, trace)
     fn = _sharded(config, reducer, trace, n, keys.shape[0] > 1)
     return fn(params, keys, jnp.asarray(schedule), jnp.asarray(lesion))
+
+
+def compiled_bytes(params, keys, schedule, lesion, config: RolloutConfig, reducer=None) -> int:
+    """Device memory one :func:`lifetimes_jit` call on these shapes needs: its arguments,
+    results and temporaries, from XLA's memory analysis of the compiled program (compiles
+    once; nothing runs)."""
+    compiled = lifetimes_jit.lower(params, keys, schedule, lesion, config, reducer).compile()
+    m = compiled.memory_analysis()
+    used = m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+    return int(used - m.alias_size_in_bytes)
+
+
+def device_memory_budget(fraction: float = 0.5, device=None) -> int | None:
+    """``fraction`` of an accelerator's memory (``memory_stats()["bytes_limit"]``), or None on
+    a CPU, where XLA reports none: there a chunk is sized for the cache, not for memory."""
+    device = device or jax.local_devices()[0]
+    stats = device.memory_stats() if device.platform != "cpu" else None
+    limit = (stats or {}).get("bytes_limit")
+    return int(limit * fraction) if limit else None
+
+
+def chunk_for_memory(chunk: int, bytes_at: Callable[[int], int], budget: int, cap: int) -> int:
+    """The largest multiple of ``chunk`` assemblies whose rollout fits ``budget`` bytes, at
+    least ``chunk``, at most ``cap`` rounded up to a multiple of ``chunk``. A rollout's memory
+    is affine in its batch (per-assembly state and carries, plus a fixed part): ``bytes_at``
+    is measured at ``chunk`` and ``2 chunk``, and the line through them extrapolated."""
+    one, two = bytes_at(chunk), bytes_at(2 * chunk)
+    per_chunk = max(two - one, 1)
+    fits = 1 + max(0, (budget - one) // per_chunk)
+    most = max(1, -(-cap // chunk))
+    return chunk * int(min(fits, most))

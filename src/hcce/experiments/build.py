@@ -189,11 +189,15 @@ def _from_source(
     return {**out, "seed_population": seed}
 
 
-def engine_config(exp: Experiment, measures: Mapping[str, tuple[str, ...]]) -> EngineConfig:
+def engine_config(
+    exp: Experiment, measures: Mapping[str, tuple[str, ...]], chunk_size: int | None = None
+) -> EngineConfig:
+    """``chunk_size``: the evaluation chunk (default the experiment's; see
+    ``hcce.experiments.runner.evaluation_chunk`` for accelerators)."""
     ev = exp.evaluation
     return EngineConfig(
         coverage=ev.coverage,
-        chunk_size=ev.chunk_size,
+        chunk_size=chunk_size or ev.chunk_size,
         champion_candidates=ev.champion_candidates,
         champion_lifetimes=ev.champion_lifetimes,
         measures={t: tuple(m) for t, m in measures.items()},

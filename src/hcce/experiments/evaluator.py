@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
-from hcce.brain.rollout import Reducer, RolloutConfig, run_lifetimes
+from hcce.brain.rollout import Reducer, RolloutConfig, compiled_bytes, run_lifetimes
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
 
@@ -96,8 +96,8 @@ class Evaluator:
             for t, ms in per_lifetime.items()
         }
 
-    def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
-        """Per task and measure, ``[lifetimes, K]`` arrays (and per-trial ``[L, K, T]``)."""
+    def _arguments(self, batch: Mapping[str, np.ndarray], key: jax.Array):
+        """The rollout's arguments: every (task, lifetime) of the K assemblies on the batch."""
         exp = self.experiment
         tasks = list(exp.tasks)
         k = next(iter(batch.values())).shape[0]
@@ -112,9 +112,20 @@ class Evaluator:
         names = [a.name for a in exp.model.agents]
         for agent in self.lesion:
             lesion[:, names.index(agent)] = 1.0
-        reduced, _ = run_lifetimes(
-            params, keys, jnp.asarray(schedule), jnp.asarray(lesion), self._config, self._reducer
-        )
+        return params, keys, jnp.asarray(schedule), jnp.asarray(lesion)
+
+    def memory_bytes(self, k: int) -> int:
+        """Device memory of one evaluation call on ``k`` assemblies (compiled, not run)."""
+        lengths = self.experiment.model.genome_lengths()
+        batch = {name: np.zeros((k, n)) for name, n in lengths.items()}
+        args = self._arguments(batch, jax.random.key(0))
+        return compiled_bytes(*args, self._config, self._reducer)
+
+    def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
+        """Per task and measure, ``[lifetimes, K]`` arrays (and per-trial ``[L, K, T]``)."""
+        tasks = list(self.experiment.tasks)
+        k = next(iter(batch.values())).shape[0]
+        reduced, _ = run_lifetimes(*self._arguments(batch, key), self._config, self._reducer)
         out = {}
         for i, task in enumerate(tasks):
             rows = slice(i * self.lifetimes * k, (i + 1) * self.lifetimes * k)

@@ -24,6 +24,7 @@ import numpy as np
 from hcce import coevo, parallel, store
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
+from hcce.brain.rollout import chunk_for_memory, device_memory_budget
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, measure_names
 from hcce.experiments.spec import (
@@ -32,6 +33,7 @@ from hcce.experiments.spec import (
     experiment_from_text,
     load_experiment,
 )
+from hcce.experiments.summary import epoch_budget
 
 BUILTIN = "builtin"
 
@@ -136,17 +138,30 @@ class Setup:
     backend: str
 
 
+def evaluation_chunk(exp: Experiment, evaluator: Evaluator, budget: int | None) -> int:
+    """Assemblies per evaluation call. On a CPU (``budget`` None) the experiment's
+    ``chunk_size``, sized for the cache; on an accelerator the largest multiple of it whose
+    compiled rollout fits ``budget`` bytes (``device_memory_budget``: half the device's
+    memory), up to an epoch's bound on evaluations: one call then fills the device."""
+    chunk = exp.evaluation.chunk_size
+    if budget is None:
+        return chunk
+    cap = epoch_budget(exp)["max_evaluations"]
+    return chunk_for_memory(chunk, evaluator.memory_bytes, budget, cap)
+
+
 def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = None) -> Setup:
     """Engine and in-process evaluator of ``exp``; ``brain``: the brain step (auto, jax,
     native; default the experiment's ``[evaluation] backend``)."""
+    name = resolve_backend(brain or exp.evaluation.backend)
+    evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
+    chunk = evaluation_chunk(exp, evaluator, device_memory_budget())
     try:
         engine = coevo.make_engine(
-            build_species(exp, sources), engine_config(exp, measure_names(exp))
+            build_species(exp, sources), engine_config(exp, measure_names(exp), chunk)
         )
     except coevo.CoevoError as exc:
         raise ExperimentError(f"{exp.source}: {exc}") from None
-    name = resolve_backend(brain or exp.evaluation.backend)
-    evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
     return Setup(exp, engine, evaluator, name)
 
 
