@@ -89,7 +89,8 @@ def tile_layout(spec: NetworkSpec, batch: int, vector: int) -> TileLayout:
         if n_pre > np.iinfo(np.int16).max:
             raise ValueError(f"agent {agent.name!r}: {n_pre} presynaptic inputs (at most 32767)")
         if n_tiles * vector > np.iinfo(np.int16).max:
-            raise ValueError(f"agent {agent.name!r}: {agent.n_e + agent.n_i} neurons (too many)")
+            n = agent.n_e + agent.n_i
+            raise ValueError(f"agent {agent.name!r}: {n} neurons (tiles hold at most 32767 rows)")
         agent_meta += [agent.n_e, agent.n_i, n_a, c_off, w_off, act_off, len(link_meta) // 2]
         agent_meta.append(len(links))
         for lk in links:
