@@ -79,16 +79,39 @@ def test_lifetime_matches_the_jax_path(vector) -> None:
             np.testing.assert_allclose(np.asarray(w_nat)[live], np.asarray(w_jax)[live], 1e-4, 1e-5)
 
 
-@pytest.mark.parametrize("vector", [4, 8, 16])
-def test_layout_round_trip_and_motor(vector) -> None:
-    rng, _, params, nparams = _setup(12, vector=vector)
-    state = random_state(params, rng)
+def _assert_round_trip(nparams, state) -> None:
+    """The tile layout and back gives ``state`` exactly."""
     back = to_network_state(nparams, to_native_state(nparams, state))
     for name in ("P", "M"):
         for a, b in zip(state.activations[name], back.activations[name], strict=True):
             np.testing.assert_array_equal(a, b)
         for a, b in zip(state.weights[name], back.weights[name], strict=True):
             np.testing.assert_array_equal(a, b)
+
+
+def _assert_same_lifetime(params, layouts, seq, lesion):
+    """Two layouts of ``params`` live the same lifetime bit for bit: motors at every step,
+    final activations and the weights of every live synapse. Returns the first layout's final
+    state (network layout) and motors."""
+    run = jax.jit(native_simulate)
+    outs = [run(n, native_init(n, params), seq, lesion) for n in layouts]
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+    backs = [to_network_state(n, o[0]) for n, o in zip(layouts, outs, strict=True)]
+    for name in ("P", "M"):
+        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
+            np.testing.assert_array_equal(a, c)
+        for s, coef in enumerate(params.agents[name].coef):
+            live = np.asarray(coef) != 0
+            w_first, w_second = (np.asarray(x.weights[name][s])[live] for x in backs)
+            np.testing.assert_array_equal(w_first, w_second)
+    return backs[0], outs[0][1]
+
+
+@pytest.mark.parametrize("vector", [4, 8, 16])
+def test_layout_round_trip_and_motor(vector) -> None:
+    rng, _, params, nparams = _setup(12, vector=vector)
+    state = random_state(params, rng)
+    _assert_round_trip(nparams, state)
     lesion = jnp.asarray(rng.random((B, 2)) < 0.5, jnp.float32)
     np.testing.assert_allclose(
         native_motor(nparams, to_native_state(nparams, state), lesion),
@@ -142,27 +165,16 @@ def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
     steps = 150 if vector < 16 else 40  # 16 lanes are emulated on narrower machines: slow
     seq = jnp.asarray(rng.random((steps, b, SMALL.n_sensor_inputs)), jnp.float32)
     lesion = jnp.asarray(rng.random((b, 2)) < 0.2, jnp.float32)
-    run = jax.jit(native_simulate)
-    outs = [run(n, native_init(n, params), seq, lesion) for n in (grouped, tiled)]
-    np.testing.assert_array_equal(outs[0][1], outs[1][1])  # motor commands, every step
-    backs = [to_network_state(n, o[0]) for n, o in zip((grouped, tiled), outs, strict=True)]
+    final, motors = _assert_same_lifetime(params, (grouped, tiled), seq, lesion)
     final_jax, motors_jax = jax.jit(simulate)(params, init_state(params), seq, lesion)
-    np.testing.assert_allclose(outs[0][1], motors_jax, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(motors, motors_jax, rtol=1e-4, atol=1e-5)
     for name in ("P", "M"):
-        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
-            np.testing.assert_array_equal(a, c)
         for s, coef in enumerate(params.agents[name].coef):
             live = np.asarray(coef) != 0
-            w_group, w_tile = (np.asarray(x.weights[name][s])[live] for x in backs)
-            np.testing.assert_array_equal(w_group, w_tile)
+            w_group = np.asarray(final.weights[name][s])[live]
             w_jax = np.asarray(final_jax.weights[name][s])[live]
             np.testing.assert_allclose(w_group, w_jax, rtol=1e-4, atol=1e-5)
-    # and the layout round trip is exact with groups too
-    state = random_state(params, rng)
-    back = to_network_state(grouped, to_native_state(grouped, state))
-    for name in ("P", "M"):
-        for x, y in zip(state.weights[name], back.weights[name], strict=True):
-            np.testing.assert_array_equal(x, y)
+    _assert_round_trip(grouped, random_state(params, rng))  # exact with groups too
 
 
 @pytest.mark.parametrize("vector", [4, 8])
@@ -184,19 +196,5 @@ def test_rows_sorted_by_live_count_give_the_row_order_numbers(vector) -> None:
     assert int(sorted_.counts.sum()) < int(plain.counts.sum())
     seq = jnp.asarray(rng.random((60, B, SMALL.n_sensor_inputs)), jnp.float32)
     lesion = jnp.asarray(rng.random((B, 2)) < 0.2, jnp.float32)
-    run = jax.jit(native_simulate)
-    outs = [run(n, native_init(n, params), seq, lesion) for n in (sorted_, plain)]
-    np.testing.assert_array_equal(outs[0][1], outs[1][1])
-    backs = [to_network_state(n, o[0]) for n, o in zip((sorted_, plain), outs, strict=True)]
-    for name in ("P", "M"):
-        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
-            np.testing.assert_array_equal(a, c)
-        for s, coef in enumerate(params.agents[name].coef):
-            live = np.asarray(coef) != 0
-            w_sorted, w_plain = (np.asarray(x.weights[name][s])[live] for x in backs)
-            np.testing.assert_array_equal(w_sorted, w_plain)
-    state = random_state(params, rng)  # the layout round trip is exact sorted too
-    back = to_network_state(sorted_, to_native_state(sorted_, state))
-    for name in ("P", "M"):
-        for x, y in zip(state.weights[name], back.weights[name], strict=True):
-            np.testing.assert_array_equal(x, y)
+    _assert_same_lifetime(params, (sorted_, plain), seq, lesion)
+    _assert_round_trip(sorted_, random_state(params, rng))  # exact sorted too
