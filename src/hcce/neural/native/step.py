@@ -279,7 +279,8 @@ def native_params(
             mode = mode.at[:full].set(use)
         rows, index = _take_rows(rows, order), _take_rows(index, order)
         orders = [_take_rows(o, order) for o in orders]
-        tile_max = _take_rows(live, order).reshape(batch, -1, v, 3).max(axis=2)
+        # tile_max stays the sorted tiles' count: it places and counts only the tile path's
+        # assemblies (the group path's get theirs from _group_layout below).
         row_maps.append(order.astype(jnp.int16))
         sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
         pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
