@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -77,3 +80,54 @@ def assert_state_matches(net, ref_state, state: NetworkState, b: int, rtol, atol
             dense = reference.dense_weights(net, ref_state, ag.name, s, w.shape[-1])
             have = ~np.isnan(dense)
             np.testing.assert_allclose(np.asarray(w[b])[have], dense[have], rtol, atol)
+
+
+def shared_genomes(spec, b, rng):
+    """Four groups as an epoch's coverage batch has them: one genome in the first, another
+    in the second and third with the third's M->P link varying, all different in the last
+    (rules too: the tile path)."""
+    base = random_genomes(spec, 2, rng)
+    pick = np.minimum(np.arange(b) * 4 // b, 1)
+    genomes = {name: g[pick].copy() for name, g in base.items()}
+    varied = random_genomes(spec, b, rng, rule=np.arange(b) % 10)
+    genomes["M->P"][b // 2 :] = varied["M->P"][b // 2 :]
+    for name, g in genomes.items():
+        g[3 * b // 4 :] = varied[name][3 * b // 4 :]
+    return genomes
+
+
+@functools.cache
+def _simulate():
+    from hcce.neural.native import native_simulate
+
+    return jax.jit(native_simulate, static_argnames="build")
+
+
+def native_lifetime(nparams, params, seq, lesion, build=None):
+    """A lifetime through the kernel (``build``: which one; default the process's): the
+    final state in the network layout and the motors at every step."""
+    from hcce.neural.native import native_init, to_network_state
+
+    final, motors = _simulate()(nparams, native_init(nparams, params), seq, lesion, build=build)
+    return to_network_state(nparams, final), np.asarray(motors)
+
+
+def assert_identical_lifetimes(params, first, second) -> None:
+    """Two lifetimes (:func:`native_lifetime`) bit for bit: motors at every step, final
+    activations and the weights of every live synapse."""
+    np.testing.assert_array_equal(first[1], second[1])
+    for name, agent in params.agents.items():
+        for a, c in zip(first[0].activations[name], second[0].activations[name], strict=True):
+            np.testing.assert_array_equal(a, c)
+        for s, coef in enumerate(agent.coef):
+            live = np.asarray(coef) != 0
+            w_first, w_second = (np.asarray(x[0].weights[name][s])[live] for x in (first, second))
+            np.testing.assert_array_equal(w_first, w_second)
+
+
+def assert_same_lifetime(params, layouts, seq, lesion, build=None):
+    """Two layouts of ``params`` live the same lifetime bit for bit. Returns the first
+    layout's final state (network layout) and motors."""
+    first, second = (native_lifetime(n, params, seq, lesion, build) for n in layouts)
+    assert_identical_lifetimes(params, first, second)
+    return first

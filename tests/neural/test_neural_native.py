@@ -8,7 +8,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from neural_cases import SMALL, assert_state_matches, one, random_genomes, random_state
+from neural_cases import (
+    SMALL,
+    assert_same_lifetime,
+    assert_state_matches,
+    one,
+    random_genomes,
+    random_state,
+    shared_genomes,
+)
 from neural_cases import to_reference_state as to_ref
 
 from hcce.neural import reference
@@ -89,24 +97,6 @@ def _assert_round_trip(nparams, state) -> None:
             np.testing.assert_array_equal(a, b)
 
 
-def _assert_same_lifetime(params, layouts, seq, lesion):
-    """Two layouts of ``params`` live the same lifetime bit for bit: motors at every step,
-    final activations and the weights of every live synapse. Returns the first layout's final
-    state (network layout) and motors."""
-    run = jax.jit(native_simulate)
-    outs = [run(n, native_init(n, params), seq, lesion) for n in layouts]
-    np.testing.assert_array_equal(outs[0][1], outs[1][1])
-    backs = [to_network_state(n, o[0]) for n, o in zip(layouts, outs, strict=True)]
-    for name in ("P", "M"):
-        for a, c in zip(backs[0].activations[name], backs[1].activations[name], strict=True):
-            np.testing.assert_array_equal(a, c)
-        for s, coef in enumerate(params.agents[name].coef):
-            live = np.asarray(coef) != 0
-            w_first, w_second = (np.asarray(x.weights[name][s])[live] for x in backs)
-            np.testing.assert_array_equal(w_first, w_second)
-    return backs[0], outs[0][1]
-
-
 @pytest.mark.parametrize("vector", [4, 8, 16])
 def test_layout_round_trip_and_motor(vector) -> None:
     rng, _, params, nparams = _setup(12, vector=vector)
@@ -136,52 +126,27 @@ def test_learning_off_and_no_recompilation() -> None:
     assert sizes[0] == sizes[1]
 
 
-def _shared_genomes(b, rng):
-    """Four groups as an epoch's coverage batch has them: one genome in the first, another
-    in the second and third with the third's M->P link varying, all different in the last
-    (rules too: the tile path)."""
-    base = random_genomes(SMALL, 2, rng)
-    pick = np.minimum(np.arange(b) * 4 // b, 1)
-    genomes = {name: g[pick].copy() for name, g in base.items()}
-    varied = random_genomes(SMALL, b, rng, rule=np.arange(b) % 10)
-    genomes["M->P"][b // 2 :] = varied["M->P"][b // 2 :]
-    for name, g in genomes.items():
-        g[3 * b // 4 :] = varied[name][3 * b // 4 :]
-    return genomes
-
-
 @pytest.mark.parametrize("vector", [4, 8, 16])
-def test_group_path_is_the_tile_path_bit_for_bit(vector) -> None:
-    # The group path (lanes = assemblies that share an agent's connectivity) sums the same
-    # terms in the same order as the tile path: a lifetime gives identical activations and
-    # identical weights of every live synapse, and both match the JAX path.
+def test_group_path_layout_round_trip(vector) -> None:
+    # The group path's layout (lanes = assemblies that share an agent's connectivity) packs
+    # and unpacks exactly; that it lives the tile path's lifetime bit for bit, at every lane
+    # width and build, is test_neural_builds.py's.
     b = 4 * vector
     rng = np.random.default_rng(16)
-    params = build_params(SMALL, _shared_genomes(b, rng))
+    params = build_params(SMALL, shared_genomes(SMALL, b, rng))
     grouped, tiled = native_params(params, vector), native_params(params, vector, groups=False)
     modes = np.asarray(grouped.modes)
     assert modes.any() and not modes.all()  # both paths run, in one step
     assert not np.asarray(tiled.modes).any()
-    steps = 150 if vector < 16 else 40  # 16 lanes are emulated on narrower machines: slow
-    seq = jnp.asarray(rng.random((steps, b, SMALL.n_sensor_inputs)), jnp.float32)
-    lesion = jnp.asarray(rng.random((b, 2)) < 0.2, jnp.float32)
-    final, motors = _assert_same_lifetime(params, (grouped, tiled), seq, lesion)
-    final_jax, motors_jax = jax.jit(simulate)(params, init_state(params), seq, lesion)
-    np.testing.assert_allclose(motors, motors_jax, rtol=1e-4, atol=1e-5)
-    for name in ("P", "M"):
-        for s, coef in enumerate(params.agents[name].coef):
-            live = np.asarray(coef) != 0
-            w_group = np.asarray(final.weights[name][s])[live]
-            w_jax = np.asarray(final_jax.weights[name][s])[live]
-            np.testing.assert_allclose(w_group, w_jax, rtol=1e-4, atol=1e-5)
-    _assert_round_trip(grouped, random_state(params, rng))  # exact with groups too
+    _assert_round_trip(grouped, random_state(params, rng))
 
 
 @pytest.mark.parametrize("vector", [4, 8])
 def test_rows_sorted_by_live_count_give_the_row_order_numbers(vector) -> None:
     # The tile path takes an agent's rows by live count: fewer slots read, and every row's
     # drive and update the same terms in the same order as in row order, so a lifetime gives
-    # identical motors, activations and live weights either way.
+    # identical motors, activations and live weights either way (with the group path too, at
+    # every lane width and build: test_neural_builds.py).
     rng, _, params, _ = _setup(17, vector=vector)
     sorted_, plain = (native_params(params, vector, sort_rows=s) for s in (True, False))
     order = np.asarray(sorted_.rows)
@@ -194,7 +159,7 @@ def test_rows_sorted_by_live_count_give_the_row_order_numbers(vector) -> None:
             block = np.sort(order[:, act_off + lo : act_off + hi], axis=-1)
             np.testing.assert_array_equal(block, np.broadcast_to(np.arange(lo, hi), block.shape))
     assert int(sorted_.counts.sum()) < int(plain.counts.sum())
-    seq = jnp.asarray(rng.random((60, B, SMALL.n_sensor_inputs)), jnp.float32)
+    seq = jnp.asarray(rng.random((40, B, SMALL.n_sensor_inputs)), jnp.float32)
     lesion = jnp.asarray(rng.random((B, 2)) < 0.2, jnp.float32)
-    _assert_same_lifetime(params, (sorted_, plain), seq, lesion)
+    assert_same_lifetime(params, (sorted_, plain), seq, lesion)
     _assert_round_trip(sorted_, random_state(params, rng))  # exact sorted too

@@ -1,12 +1,13 @@
 """The native CPU brain step: a C++ XLA FFI kernel, compiled on first use (DESIGN §9–§10).
 
 ``load()`` compiles ``brain_step.cc`` with the machine's g++ against the XLA FFI headers that
-ship in jaxlib, caches the shared library, and registers it as an FFI target. Where no
-compiler is found (or ``HCCE_NATIVE=0``), ``available()`` says why and the pure-JAX step
-(``hcce.neural.network``) is used instead; both match ``hcce.neural.reference``.
+ship in jaxlib, for one named ISA level (a :class:`Build`), caches the shared library, and
+registers it as an FFI target. Where no compiler is found, the CPU lacks AVX2 and FMA (or
+``HCCE_NATIVE=0``), ``available()`` says why and the pure-JAX step (``hcce.neural.network``)
+is used instead; both match ``hcce.neural.reference``.
 """
 
-from hcce.neural.native.build import NativeUnavailable, available, load
+from hcce.neural.native.build import Build, NativeUnavailable, available, load, runnable_isas
 from hcce.neural.native.step import (
     NativeParams,
     NativeState,
@@ -24,6 +25,7 @@ from hcce.neural.native.step import (
 )
 
 __all__ = [
+    "Build",
     "NativeParams",
     "NativeState",
     "NativeUnavailable",
@@ -37,6 +39,7 @@ __all__ = [
     "native_params",
     "native_simulate",
     "native_step",
+    "runnable_isas",
     "tile_layout",
     "to_native_state",
     "to_network_state",

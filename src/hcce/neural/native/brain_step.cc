@@ -112,9 +112,73 @@ struct Kernel {
   using vi = typename Vectors<V>::i;
 
   static inline vf splat(float v) { return vf{} + v; }
-  static inline vf vmax(vf a, vf b) { return a > b ? a : b; }
-  static inline vf vmin(vf a, vf b) { return a < b ? a : b; }
-  static inline vf vabs(vf a) { return a < 0.0f ? -a : a; }
+  static inline vf vec(float v) { return splat(v); }  // a parameter as a vector over lanes
+  static inline vf vec(vf v) { return v; }
+  // max and min as x86 defines them (a > b ? a : b, a < b ? a : b), by instruction: without
+  // -ffinite-math-only the compiler writes the ternary as a compare and a blend.
+  static inline vf vmax(vf a, vf b) {
+#if defined(__AVX2__)
+    if constexpr (V == 4) return (vf)_mm_max_ps((__m128)a, (__m128)b);
+    if constexpr (V == 8) return (vf)_mm256_max_ps((__m256)a, (__m256)b);
+#if defined(__AVX512F__)
+    if constexpr (V == 16) return (vf)_mm512_max_ps((__m512)a, (__m512)b);
+#else
+    if constexpr (V == 16)
+      return join(_mm256_max_ps(half<0>(a), half<0>(b)), _mm256_max_ps(half<1>(a), half<1>(b)));
+#endif
+#endif
+    return a > b ? a : b;
+  }
+  static inline vf vmin(vf a, vf b) {
+#if defined(__AVX2__)
+    if constexpr (V == 4) return (vf)_mm_min_ps((__m128)a, (__m128)b);
+    if constexpr (V == 8) return (vf)_mm256_min_ps((__m256)a, (__m256)b);
+#if defined(__AVX512F__)
+    if constexpr (V == 16) return (vf)_mm512_min_ps((__m512)a, (__m512)b);
+#else
+    if constexpr (V == 16)
+      return join(_mm256_min_ps(half<0>(a), half<0>(b)), _mm256_min_ps(half<1>(a), half<1>(b)));
+#endif
+#endif
+    return a < b ? a : b;
+  }
+  static inline vf vabs(vf a) {  // clears the sign bit: exact
+    vi bits;
+    std::memcpy(&bits, &a, sizeof(vf));
+    bits &= 0x7fffffff;
+    std::memcpy(&a, &bits, sizeof(vf));
+    return a;
+  }
+  // a * b + c rounded once. The build turns off FP contraction (-ffp-contract=off), so every
+  // FMA of the kernel is this one, written where it is meant, and every build computes the
+  // same operations. The instructions by width (a loop of fmaf over lanes computes the same
+  // but went through the stack: 40% slower).
+  static inline vf fma(vf a, vf b, vf c) {
+#if defined(__FMA__)
+    if constexpr (V == 4) return (vf)_mm_fmadd_ps((__m128)a, (__m128)b, (__m128)c);
+    if constexpr (V == 8) return (vf)_mm256_fmadd_ps((__m256)a, (__m256)b, (__m256)c);
+#if defined(__AVX512F__)
+    if constexpr (V == 16) return (vf)_mm512_fmadd_ps((__m512)a, (__m512)b, (__m512)c);
+#else
+    if constexpr (V == 16)  // two 256-bit halves
+      return join(_mm256_fmadd_ps(half<0>(a), half<0>(b), half<0>(c)),
+                  _mm256_fmadd_ps(half<1>(a), half<1>(b), half<1>(c)));
+#endif
+#endif
+    vf r;  // elsewhere (AArch64) the compiler's own vector FMA
+    for (int l = 0; l < V; ++l) r[l] = __builtin_fmaf(a[l], b[l], c[l]);
+    return r;
+  }
+  // 16 lanes on 256-bit hardware: the halves of a vector, and two halves joined.
+  template <int H>
+  static inline __m256 half(vf16 v) {
+    return (__m256)__builtin_shufflevector(v, v, 8 * H, 8 * H + 1, 8 * H + 2, 8 * H + 3,
+                                           8 * H + 4, 8 * H + 5, 8 * H + 6, 8 * H + 7);
+  }
+  static inline vf16 join(__m256 lo, __m256 hi) {
+    return __builtin_shufflevector((vf8)lo, (vf8)hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12,
+                                   13, 14, 15);
+  }
   static inline vf load(const float* p) {
     vf v;
     std::memcpy(&v, p, sizeof(vf));
@@ -148,8 +212,10 @@ struct Kernel {
   // the covariance rule's argument for x, y in [0, 1]; a rational function vectorises.
   static inline vf tanh_pade(vf z) {
     const vf z2 = z * z;
-    return z * (135135.0f + z2 * (17325.0f + z2 * (378.0f + z2))) /
-           (135135.0f + z2 * (62370.0f + z2 * (3150.0f + 28.0f * z2)));
+    const vf num = fma(z2, fma(z2, z2 + 378.0f, splat(17325.0f)), splat(135135.0f));
+    const vf den = fma(z2, fma(z2, fma(z2, splat(28.0f), splat(3150.0f)), splat(62370.0f)),
+                       splat(135135.0f));
+    return z * num / den;
   }
 
   // exp for the sigmoid, vectorised: 2^n * p(r) with n = round(z / ln 2), r = z - n ln 2 (ln 2
@@ -162,15 +228,15 @@ struct Kernel {
 
   static inline vf vexp(vf z) {
     z = vmin(vmax(z, splat(-87.0f)), splat(88.0f));
-    const vf n = vfloor(z * 1.44269504f + 0.5f);
-    const vf r = (z - n * 0.693145752f) - n * 1.42860677e-6f;
+    const vf n = vfloor(fma(z, splat(1.44269504f), splat(0.5f)));
+    const vf r = fma(-n, splat(1.42860677e-6f), fma(-n, splat(0.693145752f), z));
     vf p = splat(1.0f / 720.0f);
-    p = p * r + 1.0f / 120.0f;
-    p = p * r + 1.0f / 24.0f;
-    p = p * r + 1.0f / 6.0f;
-    p = p * r + 0.5f;
-    p = p * r + 1.0f;
-    p = p * r + 1.0f;
+    p = fma(p, r, splat(1.0f / 120.0f));
+    p = fma(p, r, splat(1.0f / 24.0f));
+    p = fma(p, r, splat(1.0f / 6.0f));
+    p = fma(p, r, splat(0.5f));
+    p = fma(p, r, splat(1.0f));
+    p = fma(p, r, splat(1.0f));
     const vi bits = (__builtin_convertvector(n, vi) + 127) << 23;
     vf scale;
     std::memcpy(&scale, &bits, sizeof(vf));
@@ -186,14 +252,15 @@ struct Kernel {
   // value per lane); the same expression either way, so the same numbers.
   template <class P>
   static inline Rule rule(const P* sp, vf y) {  // sp: eta, c0..c4, s0..s2
-    const vf two_y_m1 = 2.0f * y - 1.0f;
-    return Rule{splat(0.0f) + sp[0],
-                splat(0.0f) + sp[6],
-                sp[7] * y * two_y_m1 + 2.0f * sp[8] * two_y_m1,
-                -sp[8] * two_y_m1,
-                sp[1] * y,
-                sp[2] * y + sp[4],
-                sp[3] * y + sp[5] * y * y};
+    const vf two_y_m1 = fma(splat(2.0f), y, splat(-1.0f));
+    const vf c7 = vec(sp[7]), c8 = vec(sp[8]);
+    return Rule{vec(sp[0]),
+                vec(sp[6]),
+                fma(c7 * y, two_y_m1, (c8 + c8) * two_y_m1),
+                -c8 * two_y_m1,
+                vec(sp[1]) * y,
+                fma(vec(sp[2]), y, vec(sp[4])),
+                fma(vec(sp[3]), y, vec(sp[5]) * y * y)};
   }
 
   // One synapse's update: kF, the rule has a soft-bounded term F (rules 4, 7, 9; the others
@@ -205,13 +272,13 @@ struct Kernel {
                              vf w_old) {
     vf dw;
     if (kF) {
-      vf f = a_f * x + b_f;
-      if (kTanh) f += s0 * tanh_pade(2.0f - 4.0f * vabs(x - y));
-      dw = a_a * x + vmax(f, splat(0.0f)) + w_old * (a_b * x + b_b - vabs(f));
+      vf f = fma(a_f, x, b_f);
+      if (kTanh) f = fma(s0, tanh_pade(fma(splat(-4.0f), vabs(x - y), splat(2.0f))), f);
+      dw = fma(w_old, fma(a_b, x, b_b) - vabs(f), fma(a_a, x, vmax(f, splat(0.0f))));
     } else {
-      dw = a_a * x + w_old * (a_b * x + b_b);
+      dw = fma(w_old, fma(a_b, x, b_b), a_a * x);
     }
-    return vmin(vmax(w_old + eta * dw, splat(0.0f)), splat(1.0f));
+    return vmin(vmax(fma(eta, dw, w_old), splat(0.0f)), splat(1.0f));
   }
 
   // Tile path: plasticity of one set's first n slots (x from the gathered copy xs).
@@ -298,7 +365,7 @@ struct Kernel {
         for (int64_t k = 0; k < n; ++k) {
           const vf x = gather(pre, col + k * V);
           store(x_out + k * V, x);
-          h += load(c + k * V) * load(w + k * V) * x;
+          h = fma(load(c + k * V) * load(w + k * V), x, h);
         }
         slot += n * V;
       }
@@ -314,7 +381,7 @@ struct Kernel {
       // at t + 1 in place (the presynaptic values were copied above).
       const int16_t* row = g.rows + ag.act_off + t * V;
       const vf a_old = gather(act, row);
-      const vf y = a_old + alpha * (target - a_old);
+      const vf y = fma(alpha, target - a_old, a_old);
       for (int l = 0; l < V; ++l) act[row[l]] = y[l];
       store(hs + t * V, y);
     }
@@ -409,7 +476,13 @@ struct Kernel {
         at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
           for (int64_t k = 0; k < len; ++k) {
             const vf x = load(pre_t + col[k * V] * V);
-            h += load(c + k * V) * load(w + k * V) * x;
+#ifdef HCCE_TEST_REORDER
+            // A deliberately broken variant for the tests: one product associated the other
+            // way in this path only, which the equality tests must catch.
+            h = fma(load(c + k * V), load(w + k * V) * x, h);
+#else
+            h = fma(load(c + k * V) * load(w + k * V), x, h);
+#endif
           }
         });
       store(hs + row * V, h);
@@ -420,7 +493,7 @@ struct Kernel {
       vf a_old;
       for (int l = 0; l < V; ++l) a_old[l] = lanes[l].acts[ag.act_off + row];
       const vf target = 1.0f / (1.0f + vexp(-pop[tgt][1] * (load(hs + row * V) - pop[tgt][2])));
-      const vf y = a_old + pop[tgt][0] * (target - a_old);
+      const vf y = fma(pop[tgt][0], target - a_old, a_old);
       for (int l = 0; l < V; ++l) lanes[l].acts[ag.act_off + row] = y[l];
       store(hs + row * V, y);
     }

@@ -1,74 +1,136 @@
-"""Compile, cache and register the C++ brain-step kernel (``brain_step.cc``).
+"""Compile, cache and register the C++ brain-step kernel (``brain_step.cc``), one build per
+instruction-set level.
 
-The library is built once per (source, flags, jaxlib version) into ``$HCCE_CACHE_DIR`` (default
-``~/.cache/hcce``), written to a temporary name and renamed, so concurrent processes (test
-workers, Ray actors) never load a half-written file. ``-march=native``: the cache key includes
-the machine's CPU flags, and results are bit-identical per instruction set (DESIGN §8).
+A *build* is the kernel compiled for one named ISA level (``x86-64-v3``: AVX2 + FMA;
+``x86-64-v4``: AVX-512) with generic tuning, never ``-march=native``: one level's build is the
+same program on every CPU that runs it, Intel or AMD. The flags leave the compiler no choice
+that changes a result: no ``-ffast-math`` (no reassociation, no reciprocal approximations) and
+``-ffp-contract=off`` (no multiply-add fused behind the code's back; the kernel writes each
+FMA it means). Every operation is an IEEE-754 operation in the order the source gives, so the
+kernel's numbers do not depend on the level, the lane width or the compiler (docs/builds.md
+says what is promised and how the tests check it).
+
+Each build is compiled once per (source, flags, jaxlib version) into ``$HCCE_CACHE_DIR``
+(default ``~/.cache/hcce``), written to a temporary name and renamed, so concurrent processes
+(test workers, Ray actors) never load a half-written file, and registered as its own FFI target.
+The default build is the widest level this CPU runs (``HCCE_ISA`` picks another).
 """
 
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import jax
 import jaxlib
 
-TARGET = "hcce_brain_step"
-# Compiled with -ffast-math but linked without it: GCC < 13 links crtfastmath.o into a shared
-# library built with -ffast-math, whose constructor turns on flush-to-zero for the whole
-# process on load -- silently changing float semantics for NumPy, JAX and everything else.
-COMPILE_FLAGS = (
+# What each level needs, as /proc/cpuinfo names the features (``abm`` is LZCNT). The OS must
+# also save the wide registers (``xsave``/``osxsave``), which the kernel's own flags imply.
+_V3 = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"})
+_V4 = _V3 | {"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"}
+# Narrowest first. Below x86-64-v3 there is no hardware FMA: the pure-JAX step runs there.
+X86_LEVELS = {"x86-64-v3": _V3, "x86-64-v4": _V4}
+ARM_LEVELS = {"armv8-a": frozenset()}  # FMA is part of the base AArch64 instruction set
+
+BASE_FLAGS = (
     "-O3",
-    "-march=native",
-    "-ffast-math",
+    "-mtune=generic",
+    "-fno-math-errno",
+    "-fno-trapping-math",
+    "-ffp-contract=off",
     "-fopenmp",
     "-fPIC",
     "-std=c++17",
     "-Wno-psabi",  # wide vector types in inline helpers only: no ABI is crossed
 )
 LINK_FLAGS = ("-shared", "-fopenmp")
-FLAGS = COMPILE_FLAGS + LINK_FLAGS
+TARGET_PREFIX = "hcce_brain_step"
 
 
 class NativeUnavailable(RuntimeError):
     """The native kernel cannot be used here; the message says why."""
 
 
-_state: dict[str, object] = {}
+@dataclass(frozen=True)
+class Build:
+    """One compiled variant of the kernel: its ISA level and any extra preprocessor defines
+    (``HCCE_TEST_REORDER``: the deliberately broken variant the tests must catch)."""
+
+    isa: str
+    defines: tuple[str, ...] = ()
+
+    @property
+    def compile_flags(self) -> tuple[str, ...]:
+        return (f"-march={self.isa}", *BASE_FLAGS, *(f"-D{d}" for d in self.defines))
+
+    @property
+    def target(self) -> str:
+        """The FFI target name this build is registered under."""
+        tags = [self.isa, *self.defines]
+        return "_".join([TARGET_PREFIX, *(t.replace("-", "_").lower() for t in tags)])
 
 
-def _cpu_flags() -> str:
+def cpu_flags() -> frozenset[str]:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith(("flags", "Features")):
-                return line
+                return frozenset(line.split(":", 1)[1].split())
     except OSError:
         pass
-    return ""
+    return frozenset()
 
 
-def native_vector(cpu_flags: str) -> int:
-    """Rows per kernel tile: 8 (AVX2's float32 width) where the CPU has AVX2, AVX-512 machines
-    included, else 4, unless ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (for benchmarks).
-    Why not 16 on AVX-512: measured on an AVX-512 Xeon (docs/performance.md, session 6), a real
-    stage-2 epoch ran 303,661 assembly-steps/s at 8 lanes against 274,589 at 16 (tiles only
-    266,126 against 235,159): twice the tiles per chunk, and no 512-bit clock penalty."""
+def _levels(machine: str) -> dict[str, frozenset]:
+    if machine in ("x86_64", "AMD64", "amd64"):
+        return X86_LEVELS
+    if machine in ("aarch64", "arm64"):
+        return ARM_LEVELS
+    return {}
+
+
+def runnable_isas(flags: frozenset[str] | None = None, machine: str | None = None) -> tuple:
+    """The ISA levels this CPU can execute, narrowest first (empty: no kernel here)."""
+    flags = cpu_flags() if flags is None else flags
+    levels = _levels(machine or platform.machine())
+    return tuple(name for name, need in levels.items() if need <= flags)
+
+
+def default_isa() -> str:
+    """``HCCE_ISA`` if set (it must be a level this CPU runs), else the widest it runs."""
+    runnable = runnable_isas()
+    if not runnable:
+        need = ", ".join(sorted(_V3 - cpu_flags())) if _levels(platform.machine()) else ""
+        why = f"this CPU lacks {need}" if need else f"no kernel build for {platform.machine()}"
+        raise NativeUnavailable(f"the native kernel needs x86-64-v3 (AVX2 and FMA): {why}")
+    chosen = os.environ.get("HCCE_ISA")
+    if chosen:
+        if chosen not in runnable:
+            raise NativeUnavailable(f"HCCE_ISA={chosen!r}: this CPU runs {', '.join(runnable)}")
+        return chosen
+    return runnable[-1]
+
+
+def native_vector(flags: frozenset[str] | None = None) -> int:
+    """Rows per kernel tile: 8 (a 256-bit vector of float32), AVX-512 machines included,
+    unless ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (tests and benchmarks). Why not 16 on
+    AVX-512: measured on an AVX-512 Xeon (docs/performance.md), a real stage-2 epoch ran
+    303,661 assembly-steps/s at 8 lanes against 274,589 at 16: twice the tiles per chunk, and
+    no 512-bit clock penalty. The lane width changes speed, never a number."""
     env = os.environ.get("HCCE_VECTOR")
     if env:
         if env not in ("4", "8", "16"):
             raise ValueError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
         return int(env)
-    words = set(cpu_flags.split())
-    if "avx2" in words:
-        return 8
-    return 4
+    return 8
 
 
 def cache_dir() -> Path:
@@ -76,16 +138,32 @@ def cache_dir() -> Path:
     return Path(root) / "native"
 
 
-def _compile(source: Path, out: Path, compiler: str) -> None:
+def compiler() -> str:
+    found = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+    if found is None:
+        raise NativeUnavailable("no C++ compiler (g++) found")
+    return found
+
+
+@functools.cache
+def compiler_version(cxx: str) -> str:
+    """The compiler's first ``--version`` line (part of a run's build class)."""
+    try:
+        out = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False)
+    except OSError:
+        return "unknown"
+    return (out.stdout.strip().splitlines() or ["unknown"])[0]
+
+
+def _compile(source: Path, out: Path, cxx: str, build: Build) -> None:
     include = jax.ffi.include_dir()
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
     obj = tmp[:-3] + ".o"
-    defines = ("-isystem", include)
     steps = (
-        [compiler, *COMPILE_FLAGS, *defines, "-c", str(source), "-o", obj],
-        [compiler, *LINK_FLAGS, obj, "-o", tmp],
+        [cxx, *build.compile_flags, "-isystem", include, "-c", str(source), "-o", obj],
+        [cxx, *LINK_FLAGS, obj, "-o", tmp],
     )
     try:
         for cmd in steps:
@@ -100,51 +178,69 @@ def _compile(source: Path, out: Path, compiler: str) -> None:
                 os.unlink(path)
 
 
-def load() -> ctypes.CDLL:
-    """Build (if needed), load and register the kernel; raises :class:`NativeUnavailable`."""
-    if "lib" in _state:
-        return _state["lib"]  # type: ignore[return-value]
-    if "error" in _state:
-        raise NativeUnavailable(str(_state["error"]))
+_loaded: dict[Build, str] = {}
+_failed: dict[Build, str] = {}
+
+
+def default_build() -> Build:
+    """The build this process uses unless told otherwise (:func:`default_isa`)."""
+    if os.environ.get("HCCE_NATIVE", "1") == "0":
+        raise NativeUnavailable("disabled by HCCE_NATIVE=0")
+    return Build(default_isa())
+
+
+def load(build: Build | None = None) -> str:
+    """Build (if needed), load and register one kernel build (default: :func:`default_build`);
+    returns its FFI target name. Raises :class:`NativeUnavailable` saying why not."""
+    build = build or default_build()
+    if build in _loaded:
+        return _loaded[build]
+    if build in _failed:
+        raise NativeUnavailable(_failed[build])
     try:
-        if os.environ.get("HCCE_NATIVE", "1") == "0":
-            raise NativeUnavailable("disabled by HCCE_NATIVE=0")
-        compiler = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
-        if compiler is None:
-            raise NativeUnavailable("no C++ compiler (g++) found")
+        if build.isa not in runnable_isas():
+            raise NativeUnavailable(f"this CPU cannot run the {build.isa} build")
+        cxx = compiler()
         with resources.as_file(resources.files(__package__) / "brain_step.cc") as source:
             text = source.read_bytes()
-            key = hashlib.sha256(
-                b"\0".join(
-                    [
-                        text,
-                        " ".join(FLAGS).encode(),
-                        jaxlib.__version__.encode(),
-                        _cpu_flags().encode(),
-                    ]
-                )
-            ).hexdigest()[:16]
-            path = cache_dir() / f"hcce_brain_{key}.so"
+            flags = " ".join((*build.compile_flags, *LINK_FLAGS))
+            parts = [text, flags.encode(), jaxlib.__version__.encode(), cxx.encode()]
+            digest = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
+            path = cache_dir() / f"hcce_brain_{digest}.so"
             if not path.exists():
-                _compile(source, path, compiler)
+                _compile(source, path, cxx, build)
         lib = ctypes.cdll.LoadLibrary(str(path))
-        jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(lib.HcceBrainStep), platform="cpu")
+        jax.ffi.register_ffi_target(
+            build.target, jax.ffi.pycapsule(lib.HcceBrainStep), platform="cpu"
+        )
     except (NativeUnavailable, OSError) as exc:
-        _state["error"] = exc if isinstance(exc, NativeUnavailable) else f"{exc}"
-        raise NativeUnavailable(str(_state["error"])) from None
-    _state["lib"] = lib
-    return lib
+        _failed[build] = str(exc)
+        raise NativeUnavailable(_failed[build]) from None
+    _loaded[build] = build.target
+    return build.target
 
 
 def vector_width() -> int:
     """Rows per tile for the kernel (:func:`native_vector`)."""
-    return native_vector(_cpu_flags())
+    return native_vector()
 
 
-def available() -> tuple[bool, str]:
-    """Whether the native kernel can run on this machine, and if not, why."""
+def available(build: Build | None = None) -> tuple[bool, str]:
+    """Whether the native kernel (that build) can run on this machine, and if not, why."""
     try:
-        load()
+        load(build)
     except NativeUnavailable as exc:
         return False, str(exc)
     return True, "native kernel loaded"
+
+
+def describe(build: Build | None = None) -> dict:
+    """The kernel build a result depends on: ISA level, default lanes, compiler and flags."""
+    build = build or default_build()
+    cxx = compiler()
+    return {
+        "isa": build.isa,
+        "lanes": vector_width(),
+        "compiler": compiler_version(cxx),
+        "flags": " ".join(build.compile_flags),
+    }

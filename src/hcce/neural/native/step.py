@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.neural.native.build import TARGET, load, vector_width
+from hcce.neural.native.build import Build, load, vector_width
 from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
 from hcce.neural.params import NetworkParams
 from hcce.neural.spec import NetworkSpec
@@ -433,17 +433,19 @@ def native_step(
     *,
     learn: bool = True,
     threads: int | None = None,
+    build: Build | None = None,
 ) -> NativeState:
     """One synchronous step of all B assemblies through the C++ kernel, the same model as
-    :func:`hcce.neural.network.step`. ``sensors [B, n_sensor_inputs]``, ``lesion [B, n_agents]``.
+    :func:`hcce.neural.network.step`. ``sensors [B, n_sensor_inputs]``, ``lesion [B, n_agents]``;
+    ``build``: which kernel build (default: the widest this CPU runs, ``HCCE_ISA``).
     """
-    load()
+    target = load(build)
     layout = nparams.layout
     n_agents = len(nparams.spec.agents)
     if lesion is None:
         lesion = jnp.zeros((layout.batch, n_agents), jnp.float32)
     call = jax.ffi.ffi_call(
-        TARGET,
+        target,
         (
             jax.ShapeDtypeStruct(nstate.weights.shape, jnp.float32),
             jax.ShapeDtypeStruct(nstate.acts.shape, jnp.float32),
@@ -497,13 +499,14 @@ def native_simulate(
     *,
     learn: bool = True,
     threads: int | None = None,
+    build: Build | None = None,
 ):
     """``lax.scan`` of :func:`native_step` over ``sensor_seq [T, B, n]``; returns the final
     state and the motor commands ``[T, B, 2]``, as :func:`hcce.neural.network.simulate`."""
     has_motor = nparams.spec.motor is not None
 
     def body(st, sensors):
-        st = native_step(nparams, st, sensors, lesion, learn=learn, threads=threads)
+        st = native_step(nparams, st, sensors, lesion, learn=learn, threads=threads, build=build)
         out = native_motor(nparams, st, lesion) if has_motor else jnp.zeros(0)
         return st, out
 

@@ -1,0 +1,80 @@
+"""This checkout against another commit, side by side on this machine: ``hcce bench --json``
+(or another benchmark that prints JSON) run alternately by both, the median ratio printed.
+
+    python benchmarks/versus_commit.py 3689242              # closed loop, 3 pairs
+    python benchmarks/versus_commit.py HEAD~3 --pairs 5 --key epoch_seconds --lower-is-better
+
+REV is checked out as a git worktree under ``.bench/REV`` (kept for the next call) and run with
+this checkout's interpreter and dependencies, its own ``src`` first on ``PYTHONPATH``: the two
+sides differ only in hcce's code. Runs alternate A, B, A, B ... so that drifting machine load
+falls on both; each pair gives one ratio, and the median of the pairs is the answer. The load
+average is printed beside every run: measure on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def worktree(rev: str) -> Path:
+    sha = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"],
+        capture_output=True, text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    path = ROOT / ".bench" / sha[:12]
+    if not (path / "src" / "hcce").is_dir():
+        path.parent.mkdir(exist_ok=True)
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--force", "--detach", str(path), sha],
+            check=True, capture_output=True,
+        )  # fmt: skip
+    return path
+
+
+def bench(tree: Path, args: list[str]) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+    cmd = [sys.executable, "-m", "hcce.cli", "bench", *args, "--json"]
+    out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"{tree}: {' '.join(cmd[2:])} failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("rev", help="the commit to compare against (B)")
+    parser.add_argument("--pairs", type=int, default=3, help="A/B pairs to run")
+    parser.add_argument("--key", default="assembly_steps_per_s", help="JSON key to compare")
+    parser.add_argument("--lower-is-better", action="store_true", help="e.g. for seconds")
+    parser.add_argument("bench_args", nargs="*", help="arguments for hcce bench (after --)")
+    opts = parser.parse_args()
+    sides = {"this checkout": ROOT, opts.rev: worktree(opts.rev)}
+    ratios = []
+    for pair in range(opts.pairs):
+        values = {}
+        for name, tree in sides.items():
+            load = os.getloadavg()[0]
+            start = time.perf_counter()
+            values[name] = float(bench(tree, opts.bench_args)[opts.key])
+            took = time.perf_counter() - start
+            print(f"pair {pair + 1} {name:>14}: {opts.key} {values[name]:,.1f} "
+                  f"({took:.0f} s, load {load:.2f})", flush=True)  # fmt: skip
+        a, b = values["this checkout"], values[opts.rev]
+        ratios.append(b / a if opts.lower_is_better else a / b)
+        print(f"pair {pair + 1} ratio this/{opts.rev}: {ratios[-1]:.3f}", flush=True)
+    median, low, high = statistics.median(ratios), min(ratios), max(ratios)
+    print(f"median ratio this checkout / {opts.rev} over {len(ratios)} pairs: {median:.3f}")
+    print(f"(min {low:.3f}, max {high:.3f})")
+
+
+if __name__ == "__main__":
+    main()
