@@ -52,14 +52,28 @@ def friendly(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from hcce.experiments.runner import OtherBuild
         from hcce.neural.native import NativeUnavailable
 
         try:
             return fn(*args, **kwargs)
+        except OtherBuild as exc:
+            raise _fail(f"{exc}; --allow-other-build goes on anyway (recorded)") from None
         except (ValueError, NativeUnavailable, FileNotFoundError, PermissionError) as exc:
             raise _fail(str(exc)) from None
 
     return wrapper
+
+
+def _note(text: str) -> None:
+    errors.print(f"[yellow]note:[/] {rich.markup.escape(text)}", highlight=False, soft_wrap=True)
+
+
+def _print_builds(ran_on: dict, made_on: dict | None) -> None:
+    from hcce.brain.build_class import describe
+
+    console.print(f"  ran on: {rich.markup.escape(describe(ran_on))}", highlight=False)
+    console.print(f"  champion made on: {rich.markup.escape(describe(made_on))}", highlight=False)
 
 
 def _sources(items: list[str]) -> dict[str, str]:
@@ -148,6 +162,9 @@ def run(
         "(repeatable)",
     ),
     resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
+    allow_other_build: bool = typer.Option(
+        False, help="with --resume: go on where the run's epochs ran on another build class"
+    ),
     backend: str = typer.Option("local", help="evaluation backend: local or ray"),
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
     workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
@@ -175,6 +192,8 @@ def run(
             resume=resume,
             on_epoch=progress.callback(),
             command=" ".join(["hcce", *sys.argv[1:]]),
+            allow_other_build=allow_other_build,
+            notify=_note,
         )
     console.print(f"run finished: {out} (champion {champion})")
 
@@ -195,6 +214,9 @@ def resume(
     ),
     out: Path = typer.Option(
         None, help="continue in this new directory instead (a copy; RUN is left as it is)"
+    ),
+    allow_other_build: bool = typer.Option(
+        False, help="go on where the run's epochs ran on another build class (recorded)"
     ),
 ) -> None:
     """Continue a killed run from its last complete epoch (source runs: where it read them).
@@ -226,6 +248,7 @@ def resume(
             evaluation=backend, address=address, workers=workers,
             gpus_per_worker=gpus_per_worker,
             on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),
+            allow_other_build=allow_other_build, notify=_note,
         )  # fmt: skip
     console.print(f"run finished: {run_dir} (champion {champion})")
 
@@ -271,6 +294,8 @@ def replay(
         "trial_success": [float(x) for x in success],
         "all_trials_from_third": None if later is None else float(later),
         "measures": {m: float(v.mean()) for m, v in result.measures.items()},
+        "build": result.build,
+        "champion_build": rp.champion_build(champ),
     }
     if trace:
         np.savez_compressed(trace, **{k.replace("/", "__"): v for k, v in result.trace.items()})
@@ -292,6 +317,7 @@ def replay(
     console.print(table)
     for m, v in numbers["measures"].items():
         console.print(f"  {m}: {v:.4g}")
+    _print_builds(result.build, numbers["champion_build"])
     for path, what in ((trace, "trace"), (figure, "figure")):
         if path:
             console.print(f"  {what}: {path}")
@@ -345,6 +371,7 @@ def criteria(
             console.print(table)
         console.print(f"criteria passed: {result['passed']}; controls as expected: "
                       f"{result['controls_as_expected']}")  # fmt: skip
+        _print_builds(result["build"], result["champion_build"])
         if markdown:
             console.print(f"  markdown: {markdown}")
     if strict and result["passed"] is not True:
@@ -401,10 +428,7 @@ def report(
     """Write one self-contained HTML report of a run: species, fitness, champion, trials."""
     from hcce.viz.report import write_evolution_figures, write_report
 
-    def warn(text: str) -> None:
-        errors.print(f"[yellow]note:[/] {text}", highlight=False, soft_wrap=True)
-
-    path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=warn)
+    path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=_note)
     console.print(f"report: {path}")
     if figures is not None:
         written = write_evolution_figures(run_dir, figures)

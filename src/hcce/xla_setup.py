@@ -34,3 +34,25 @@ def configure_compilation_cache(path: str) -> None:
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+# XLA:CPU's names of the instruction sets it compiles for, widest first, and the /proc/cpuinfo
+# feature that says the host has each.
+_XLA_ISAS = (("AVX512", "avx512f"), ("AVX2", "avx2"), ("AVX", "avx"), ("SSE4_2", "sse4_2"))
+
+
+def xla_isa(cpu_flags: frozenset[str] | None = None, xla_flags: str | None = None) -> str:
+    """The instruction set XLA:CPU compiles for: the host's widest, or the cap that
+    ``--xla_cpu_max_isa`` in ``XLA_FLAGS`` sets ("unknown" off x86)."""
+    from hcce.host import cpu_flags as host_flags
+
+    flags = host_flags() if cpu_flags is None else cpu_flags
+    host = next((name for name, need in _XLA_ISAS if need in flags), "unknown")
+    text = os.environ.get("XLA_FLAGS", "") if xla_flags is None else xla_flags
+    for word in text.split():
+        if word.startswith("--xla_cpu_max_isa="):
+            cap = word.split("=", 1)[1].upper()
+            names = [name for name, _ in _XLA_ISAS]
+            if cap in names and host in names and names.index(cap) > names.index(host):
+                return cap
+    return host

@@ -188,7 +188,7 @@ def _fake_replay(champion, task, lifetimes, seed, lesion=(), backend="auto", tra
     mode = "fixed" if lesion or stage_1 else "wsls"
     tc, choice, rewarded, cue = simulate(schedule, lifetimes, np.random.default_rng(seed), mode)
     pairs = {"pair_choice": choice, "pair_rewarded": rewarded, "pair_cue_side": cue}
-    return rp.Replay(str(task), tc, {"E_wm": np.full(lifetimes, 0.3)}, pairs, None)
+    return rp.Replay(str(task), tc, {"E_wm": np.full(lifetimes, 0.3)}, pairs, None, {})
 
 
 def _champion(text: str, source: str) -> rp.Champion:

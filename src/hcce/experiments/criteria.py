@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hcce.brain.backend import resolve_backend
+from hcce.brain.build_class import build_class
 from hcce.experiments import replay as rp
 from hcce.experiments.spec import Experiment, ExperimentError
 from hcce.world.protocol import LEFT, OS, RIGHT, SS, STRATEGIES
@@ -441,6 +443,8 @@ def criteria(
         "seed": seed,
         "trials": champion.experiment.world.trials,
         "from_trial": th.from_trial,
+        "build": build_class(resolve_backend(backend)),
+        "champion_build": rp.champion_build(champion),
     }
     body = (
         stage_1(champion, lifetimes, seed, backend, th, random_assemblies)

@@ -17,6 +17,7 @@ import numpy as np
 
 from hcce import store
 from hcce.brain.backend import resolve_backend
+from hcce.brain.build_class import build_class
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.experiments.evaluator import make_reducer, measure_config
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
@@ -66,6 +67,12 @@ class Replay:
     measures: dict[str, np.ndarray]  # scalar measures, [K]
     pairs: dict[str, np.ndarray]  # per-pair outcome, [K, 2T]
     trace: dict[str, np.ndarray] | None  # per-step fields [steps, K, ...] and activations
+    build: dict  # the build class it ran on (docs/builds.md)
+
+
+def champion_build(champion: Champion) -> dict | None:
+    """The build class the champion's run evaluated on (None: it records none)."""
+    return (champion.record.get("meta") or {}).get("build")
 
 
 def replay(
@@ -118,4 +125,5 @@ def replay(
         measures={m: np.asarray(reduced[m], np.float64) for m in SCALARS if m in reduced},
         pairs={m: np.asarray(v) for m, v in reduced.items() if m.startswith("pair_")},
         trace=flat,
+        build=build_class(config.backend),
     )

@@ -12,6 +12,7 @@ is that individual and a seeded one starts as copies of it (``hcce run redesign-
 
 from __future__ import annotations
 
+import contextlib
 import platform
 import time
 from collections.abc import Callable, Mapping
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from hcce import coevo, parallel, store
+from hcce.brain import build_class as builds
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
 from hcce.brain.rollout import chunk_for_memory, device_memory_budget
@@ -168,6 +170,36 @@ def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = 
 OnEpoch = Callable[[coevo.EcoState, dict], None]
 
 
+class OtherBuild(ExperimentError):
+    """A run would resume on another build class than its epochs ran on."""
+
+
+def resume_build(
+    out: Path, current: dict, allow_other_build: bool, notify: Callable[[str], None]
+) -> dict:
+    """What a resume of the run in ``out`` records of its build class (``{}`` for a fresh
+    start). Refuses another class than the run's latest epochs ran on unless
+    ``allow_other_build``: from there its numbers are no longer those of an uninterrupted
+    run. A run that records none (an older format) goes on, saying so."""
+    if not store.RunDir.exists(out):
+        return {}
+    recorded = store.RunDir.open(out).build
+    if recorded is None:
+        notify(f"{out}: {builds.UNKNOWN} (its epochs so far record none); going on with "
+               f"{builds.describe(current)}")  # fmt: skip
+        return {"build": current, "build_changed": ["unknown -> this build"]}
+    diff = builds.differences(recorded, current)
+    if diff and not allow_other_build:
+        raise OtherBuild(
+            f"{out}: its epochs ran on another build class ({'; '.join(diff)}); from here "
+            "its numbers would not be an uninterrupted run's"
+        )
+    if diff:
+        notify(f"{out}: going on on another build class ({'; '.join(diff)}), as allowed; "
+               "recorded in run.json")  # fmt: skip
+    return {"build": current, "build_changed": diff or None}
+
+
 def run_experiment(
     name_or_path: str | Path,
     out: str | Path,
@@ -183,13 +215,16 @@ def run_experiment(
     resume: bool = False,
     on_epoch: OnEpoch | None = None,
     command: str = "",
+    allow_other_build: bool = False,
+    notify: Callable[[str], None] = lambda text: None,
 ) -> Path:
     """Run (or resume) an experiment into ``out``; returns the champion file.
 
     ``brain``: the brain step (auto, jax, native); ``evaluation``: where assemblies are
     evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``, ``workers`` and
     ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
-    is written."""
+    is written. A resume on another build class than the run's is refused unless
+    ``allow_other_build`` (:func:`resume_build`); ``notify`` hears what the run says."""
     exp = resolve_experiment(name_or_path)
     out = Path(out)
     loaded = resolve_sources(exp, out, sources or {})
@@ -207,21 +242,27 @@ def run_experiment(
         "source_species": present,
     }
     start = time.perf_counter()
-    with (
-        parallel.make_backend(
-            evaluation,
-            exp,
-            brain or exp.evaluation.backend,  # "auto" is resolved where evaluation runs
-            address=address,
-            workers=workers,
-            gpus_per_worker=gpus_per_worker,
-        ) as evaluate,
-        store.RunDir.create(
-            out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,
-            backend={"brain": evaluate.brain, "platform": platform.machine(),
-                     "jax": _jax_info(), **evaluate.describe()},
-        ) as run,
-    ):  # fmt: skip
+    with contextlib.ExitStack() as stack:
+        evaluate = stack.enter_context(
+            parallel.make_backend(
+                evaluation,
+                exp,
+                brain or exp.evaluation.backend,  # "auto" is resolved where evaluation runs
+                address=address,
+                workers=workers,
+                gpus_per_worker=gpus_per_worker,
+            )
+        )
+        described = evaluate.describe()
+        record = resume_build(out, described["build"], allow_other_build, notify) if resume else {}
+        run = stack.enter_context(
+            store.RunDir.create(
+                out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,
+                backend={"brain": evaluate.brain, "platform": platform.machine(),
+                         "jax": _jax_info(), **described},
+                resume_record=record,
+            )
+        )  # fmt: skip
         if resume and (run.info.get("meta") or {}).get("epochs") != n_epochs:
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
         state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch)
@@ -233,6 +274,7 @@ def run_experiment(
             meta={
                 "experiment_text": exp.text,
                 "backend": evaluate.brain,
+                "build": described["build"],
                 "source_species": present,
             },
         )

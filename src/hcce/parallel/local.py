@@ -7,6 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from hcce.brain.backend import resolve_backend
+from hcce.brain.build_class import build_class
 from hcce.experiments.evaluator import Evaluator
 from hcce.experiments.spec import Experiment
 
@@ -25,7 +26,7 @@ class LocalBackend:
         return self.evaluator(batch, key)
 
     def describe(self) -> dict:
-        return {"evaluation": self.name, "workers": 1}
+        return {"evaluation": self.name, "workers": 1, "build": build_class(self.brain)}
 
     def close(self) -> None:
         pass

@@ -196,6 +196,16 @@ class RayBackend:
                 f"the workers resolved the brain step differently ({', '.join(brains)}): "
                 "pass --brain jax or --brain native"
             )
+        from hcce.brain.build_class import differences
+
+        for info in infos[1:]:  # one build class, or a chunk's numbers depend on its worker
+            diff = differences(infos[0]["build"], info["build"])
+            if diff:
+                raise BackendError(
+                    f"worker on {info['node']} (pid {info['pid']}) is of another build class "
+                    f"than the one on {infos[0]['node']} ({'; '.join(diff)}): results would "
+                    "depend on which worker evaluates which chunk; use nodes of one kind"
+                )
         return infos
 
     # -- evaluation -----------------------------------------------------------------------
@@ -299,6 +309,7 @@ class RayBackend:
             "cpus_per_worker": self.cpus,
             "nodes": sorted({info["node"] for info in self.infos}),
             "ray": self._ray.__version__,
+            "build": self.infos[0]["build"],
         }
 
     def close(self) -> None:

@@ -99,6 +99,10 @@ class EvaluatorWorker:
 
             out["jax"] = jax.__version__
             out["devices"] = [str(d) for d in jax.devices()]
+        if self.error is None:
+            from hcce.brain.build_class import build_class
+
+            out["build"] = build_class(self.brain)
         return out
 
     def evaluate(

@@ -39,7 +39,7 @@ from .ecosystem import (
 )
 from .errors import StoreError
 from .metrics import Metrics
-from .rundir import RunDir
+from .rundir import RunDir, latest_build
 
 __all__ = [
     "SHIPPED",
@@ -53,6 +53,7 @@ __all__ = [
     "champion_data",
     "champion_path",
     "evolve",
+    "latest_build",
     "load_champion",
     "load_state",
     "log_rows",

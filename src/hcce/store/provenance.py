@@ -17,6 +17,7 @@ from importlib import metadata
 from pathlib import Path
 
 from .. import __version__
+from ..host import cpu_model
 
 _PACKAGE_DIR = Path(__file__).resolve().parent.parent
 _VERSIONED = ("numpy", "jax", "jaxlib")
@@ -61,17 +62,6 @@ def _versions() -> dict[str, str | None]:
     return out
 
 
-def _cpu_model() -> str | None:
-    """The CPU's name (the instruction set is part of bit-identity, DESIGN §2)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or None
-
-
 def versions() -> dict[str, str | None]:
     return dict(_versions())
 
@@ -81,7 +71,7 @@ def _machine() -> dict:
     return {
         "platform": platform.platform(),
         "machine": platform.machine(),
-        "processor": _cpu_model(),
+        "processor": cpu_model(),
         "cpu_count": os.cpu_count(),
         "hostname": platform.node(),
     }

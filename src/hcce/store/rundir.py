@@ -4,7 +4,8 @@
 
     RUN/
       run.json          format version, hcce version, commit, seed, command, machine, times,
-                        status ("running" | "finished"), backend, resumes  (written last)
+                        status ("running" | "finished"), backend (with the build class the
+                        run started on), resumes (each with its build class)  (written last)
       config.toml       the resolved experiment config, as given
       checkpoints/      epoch_000001.npz + epoch_000001.json, ...   (:mod:`.checkpoints`)
       metrics.sqlite    per-epoch statistics                         (:mod:`.metrics`)
@@ -40,7 +41,8 @@ except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
 FORMAT = "hcce.run"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: the backend and every resume record their build class
+READABLE_VERSIONS = (1, 2)  # a version-1 run reads as "build unknown"
 RUN_JSON, CONFIG, SUMMARY, METRICS = "run.json", "config.toml", "summary.json", "metrics.sqlite"
 CHECKPOINTS, CHAMPION, LOCK = "checkpoints", "champion.npz", ".lock"
 # what an interrupted create may leave before run.json exists: still counts as empty
@@ -54,6 +56,16 @@ def _check_toml(text: str, where: str) -> None:
         tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise StoreError(" ".join(f"{where}: malformed TOML: {e}".split())) from e
+
+
+def latest_build(info: Mapping) -> dict | None:
+    """The build class a run record's latest epochs ran on: its last resume's, else its
+    start's; None where it records none (format version 1)."""
+    for entry in reversed(info.get("resumes") or []):
+        if isinstance(entry, dict) and entry.get("build"):
+            return entry["build"]
+    backend = info.get("backend")
+    return backend.get("build") if isinstance(backend, dict) else None
 
 
 def _is_run(path: Path) -> bool:
@@ -84,11 +96,13 @@ class RunDir:
         meta: Mapping | None = None,
         resume: bool = False,
         keep: KeepPolicy | None = None,
+        resume_record: Mapping | None = None,
     ) -> RunDir:
         """Start a run in ``path`` (created if missing), or with ``resume=True`` continue the
         unfinished run there (same config text and seed required; a fresh start if ``path``
         holds no run). ``backend``: free-form record of the evaluation path (e.g. native
-        kernel or JAX, devices); ``meta``: anything else JSON-able."""
+        kernel or JAX, devices, build class); ``meta``: anything else JSON-able;
+        ``resume_record``: what a resume adds to its entry in ``resumes`` (its build class)."""
         path = Path(path)
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
             raise StoreError(f"{path}: seed must be an integer, got {seed!r}")
@@ -117,7 +131,7 @@ class RunDir:
                     "holds an unfinished run with a different config or seed; "
                     "refusing to resume it with this one",
                 )
-            return cls.resume(path, keep=keep)
+            return cls.resume(path, keep=keep, record=resume_record)
         if path.exists() and not path.is_dir():
             raise fail(path, "output path exists and is not a directory")
         if path.is_dir():
@@ -191,8 +205,11 @@ class RunDir:
         atomic.write_text(path / CONFIG, src.config_text)
         info = {
             **src.info,
+            "format_version": FORMAT_VERSION,
             "status": "running",
             "finished": None,
+            # the build its epochs last ran on (resumes are not copied)
+            "backend": {**(src.info.get("backend") or {}), "build": src.build},
             "resumes": [],
             "forked_from": {"path": str(src.path.resolve()), "epoch": latest, "at": now()},
         }
@@ -209,6 +226,11 @@ class RunDir:
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
         return False
 
+    @staticmethod
+    def exists(path: str | Path) -> bool:
+        """Whether ``path`` holds a run (its run.json)."""
+        return _is_run(Path(path))
+
     @classmethod
     def open(cls, path: str | Path) -> RunDir:
         """Open a run to read it (replay, plots, report); writes are refused."""
@@ -216,8 +238,11 @@ class RunDir:
         return cls(path, cls._read_info(path), writable=False, keep=None)
 
     @classmethod
-    def resume(cls, path: str | Path, keep: KeepPolicy | None = None) -> RunDir:
-        """Open an unfinished run to continue it (``hcce resume RUN``)."""
+    def resume(
+        cls, path: str | Path, keep: KeepPolicy | None = None, record: Mapping | None = None
+    ) -> RunDir:
+        """Open an unfinished run to continue it (``hcce resume RUN``); ``record``: added to
+        this resume's entry in ``resumes``."""
         path = Path(path)
         info = cls._read_info(path)
         if info.get("status") == "finished":  # before the lock: a finished run is not touched
@@ -225,13 +250,13 @@ class RunDir:
         run = cls(path, info, writable=True, keep=keep)
         run._acquire()
         try:
-            run._start_resume()
+            run._start_resume(record or {})
         except BaseException:
             run.close()
             raise
         return run
 
-    def _start_resume(self) -> None:
+    def _start_resume(self, record: Mapping) -> None:
         # read under the lock: the run may have been finished since it was first looked at
         self.info = info = self._read_info(self.path)
         if info.get("status") == "finished":
@@ -247,8 +272,10 @@ class RunDir:
                 "from_checkpoint": latest[-1] if latest else None,
                 "hostname": machine()["hostname"],
                 **provenance(),
+                **record,
             },
         ]
+        info["format_version"] = FORMAT_VERSION
         self._write_info()
 
     @staticmethod
@@ -260,11 +287,11 @@ class RunDir:
         info = atomic.read_json(path / RUN_JSON, "run record")
         if info.get("format") != FORMAT:
             raise fail(path / RUN_JSON, f"not a run record (format {info.get('format')!r})")
-        if info.get("format_version") != FORMAT_VERSION:
+        if info.get("format_version") not in READABLE_VERSIONS:
             raise fail(
                 path / RUN_JSON,
                 f"run format version {info.get('format_version')!r}, this hcce reads "
-                f"version {FORMAT_VERSION}",
+                f"versions {', '.join(map(str, READABLE_VERSIONS))}",
             )
         return info
 
@@ -308,6 +335,11 @@ class RunDir:
     @property
     def status(self) -> str:
         return str(self.info.get("status"))
+
+    @property
+    def build(self) -> dict | None:
+        """The build class the run's latest epochs ran on (:func:`latest_build`)."""
+        return latest_build(self.info)
 
     @property
     def config_text(self) -> str:

@@ -4,6 +4,8 @@ and as Markdown for docs (``--markdown``). Plain text; nothing is plotted."""
 
 from __future__ import annotations
 
+from hcce.brain.build_class import describe
+
 
 def _fmt(x, percent: bool = False) -> str:
     if x is None:
@@ -159,6 +161,9 @@ def markdown(result: dict) -> str:
         f"{result['lifetimes']} fresh lifetimes per check, seed {result['seed']}, "
         f"T = {result['trials']}; criteria passed: {_fmt(result['passed'])}, controls as "
         f"expected: {_fmt(result['controls_as_expected'])}.",
+        "",
+        f"Ran on: {describe(result.get('build'))}; champion made on: "
+        f"{describe(result.get('champion_build'))}.",
         "",
     ]
     for title, head, rows in tables(result):

@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from hcce import store
+from hcce.brain.build_class import describe as describe_build
+from hcce.store import latest_build
 from hcce.viz import html as h
 
 TASKS = ("os", "ss")  # the paper's Figs. 5-6
@@ -107,6 +109,7 @@ def _facts(r: _Run) -> str:
         ("hcce", info.get("hcce_version")),
         ("machine", f"{machine.get('processor')}, {machine.get('cpu_count')} CPUs, {host}"),
         ("brain", (info.get("backend") or {}).get("brain")),
+        ("build class (latest epochs)", describe_build(latest_build(info))),
         ("status", info.get("status")),
         ("started / finished", f"{info.get('started')} / {info.get('finished')}"),
         ("resumes", len(info.get("resumes") or [])),
@@ -274,6 +277,7 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
             )
         correct = np.asarray(res.trial_correct, bool)
         trials.append(f"<h3>{task.upper()} rewards</h3>")
+        trials.append(f"<p>Replayed on: {h.esc(describe_build(res.build))}.</p>")
         trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
         n_trials = correct.shape[1]
         rows = [(k, *("✓" if c else "·" for c in row)) for k, row in enumerate(correct)]

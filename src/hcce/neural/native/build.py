@@ -33,6 +33,8 @@ from pathlib import Path
 import jax
 import jaxlib
 
+from hcce.host import cpu_flags
+
 # What each level needs, as /proc/cpuinfo names the features (``abm`` is LZCNT). The OS must
 # also save the wide registers (``xsave``/``osxsave``), which the kernel's own flags imply.
 _V3 = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"})
@@ -77,16 +79,6 @@ class Build:
         """The FFI target name this build is registered under."""
         tags = [self.isa, *self.defines]
         return "_".join([TARGET_PREFIX, *(t.replace("-", "_").lower() for t in tags)])
-
-
-def cpu_flags() -> frozenset[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                return frozenset(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return frozenset()
 
 
 def _levels(machine: str) -> dict[str, frozenset]:
