@@ -28,7 +28,7 @@ def test_create_writes_config_and_provenance(tmp_path) -> None:
         assert run.status == "running" and run.seed == 7 and run.name == "toy"
     assert (out / "config.toml").read_text() == CONFIG
     info = json.loads((out / "run.json").read_text())
-    assert info["format"] == "hcce.run" and info["format_version"] == 1
+    assert info["format"] == "hcce.run" and info["format_version"] == 2
     assert info["hcce_version"] == "0.1.0" and info["seed"] == 7 and info["status"] == "running"
     assert len(info["commit"]) == 40 or info["commit"] == "unknown"
     assert info["backend"] == {"kernel": "jax", "devices": 2} and info["meta"] == {"note": "x"}

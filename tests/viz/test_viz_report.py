@@ -149,7 +149,7 @@ def test_older_formats_are_named(runs: Path, tmp_path: Path) -> None:
     (path / "champion.json").write_text(json.dumps({**record, "format_version": 0}))
     notes: list[str] = []
     text = write_report(path, tmp_path / "r.html", on_note=notes.append).read_text()
-    assert any("run format version 0, this hcce reads version 1" in n for n in notes)
+    assert any("run format version 0, this hcce reads versions 1, 2" in n for n in notes)
     assert any(n.startswith("champion:") for n in notes)
     assert 'data-species="top"' in text and text.count('<img class="figure"') == 3
     with sqlite3.connect(path / "metrics.sqlite") as db:
