@@ -19,6 +19,7 @@ from rich.table import Table
 from rich.tree import Tree
 
 from hcce import __version__
+from hcce.errors import HcceError
 from hcce.xla_setup import configure_host_devices
 
 app = typer.Typer(
@@ -48,18 +49,18 @@ def _fail(message: str) -> typer.Exit:
 
 
 def friendly(fn):
-    """Our input errors (all ValueError subclasses, and a missing native kernel) as one line."""
+    """Input errors (:class:`hcce.errors.HcceError`, a missing or unreadable file) as one
+    line on stderr, exit code 2; anything else is a bug and shows as one."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from hcce.experiments.runner import OtherBuild
-        from hcce.neural.native import NativeUnavailable
 
         try:
             return fn(*args, **kwargs)
         except OtherBuild as exc:
             raise _fail(f"{exc}; --allow-other-build goes on anyway (recorded)") from None
-        except (ValueError, NativeUnavailable, FileNotFoundError, PermissionError) as exc:
+        except (HcceError, FileNotFoundError, PermissionError) as exc:
             raise _fail(str(exc)) from None
 
     return wrapper
@@ -81,9 +82,38 @@ def _sources(items: list[str]) -> dict[str, str]:
     for item in items:
         name, sep, path = item.partition("=")
         if not sep or not name or not path:
-            raise ValueError(f"--source {item!r}: expected NAME=RUN_DIR or NAME=CHAMPION")
+            raise HcceError(f"--source {item!r}: expected NAME=RUN_DIR or NAME=CHAMPION")
         out[name] = path
     return out
+
+
+@app.command("list")
+@friendly
+def list_shipped() -> None:
+    """List the shipped experiments and champions, one line each, with where each comes from."""
+    from hcce import store
+    from hcce.experiments import compose
+
+    table = Table(title="shipped experiments (hcce run NAME)", box=None, show_header=True)
+    for column in ("name", "from", "what"):
+        table.add_column(column, overflow="fold")
+    for name in compose.builtin_names():
+        layers = compose.layers_of(f"shipped:{name}")
+        base = layers[-2].source.removeprefix("shipped:") if len(layers) > 1 else None
+        data = compose.resolve_layers(layers).data
+        table.add_row(name, f"extends {base}" if base else "base", data.get("description", ""))
+    console.print(table)
+    table = Table(title="shipped champions (hcce replay NAME)", box=None, show_header=True)
+    for column in ("name", "made by"):
+        table.add_column(column, overflow="fold")
+    for name in store.shipped_champions():
+        record = store.load_champion(f"shipped:{name}").record
+        commit, day = str(record.get("commit"))[:7], str(record.get("created"))[:10]
+        made = f"hcce run {record.get('experiment')}, seed {record.get('seed')}, {commit}, {day}"
+        table.add_row(name, made)
+    for alias, target in sorted(store.ALIASES.items()):
+        table.add_row(alias, f"an older name of {target}")
+    console.print(table)
 
 
 @app.command()
@@ -124,12 +154,21 @@ def bench(
 
 @app.command()
 @friendly
-def validate(experiment: str = typer.Argument(..., help="experiment file or shipped name")) -> None:
+def validate(
+    experiment: str = typer.Argument(..., help="experiment file or shipped name"),
+    sets: list[str] = typer.Option(
+        [], "--set", help="KEY=VALUE override of the experiment, value as TOML (repeatable)"
+    ),
+    resolved: bool = typer.Option(False, help="print the resolved experiment as TOML"),
+) -> None:
     """Check an experiment file; print its species tree and the evaluation budget per epoch."""
     from hcce.experiments.runner import resolve_experiment
     from hcce.experiments.summary import epoch_budget, species_tree
 
-    exp = resolve_experiment(experiment)
+    exp = resolve_experiment(experiment, sets)
+    if resolved:
+        print(exp.text, end="")
+        return
     root = species_tree(exp)
     tree = Tree(f"[bold]{root.name}[/] (CG, {root.size}, {root.origin})")
 
@@ -141,6 +180,9 @@ def validate(experiment: str = typer.Argument(..., help="experiment file or ship
 
     add(tree, root)
     console.print(f"experiment [bold]{exp.name}[/]: {exp.description}")
+    if exp.bases or exp.sets:
+        chain = " < ".join([*exp.bases, exp.source, *(f"--set {s}" for s in exp.sets)])
+        console.print(f"  resolved from {rich.markup.escape(chain)}", highlight=False)
     console.print(tree)
     budget = epoch_budget(exp)
     for key, value in budget.items():
@@ -165,6 +207,9 @@ def run(
     allow_other_build: bool = typer.Option(
         False, help="with --resume: go on where the run's epochs ran on another build class"
     ),
+    sets: list[str] = typer.Option(
+        [], "--set", help="KEY=VALUE override of the experiment, value as TOML (repeatable)"
+    ),
     backend: str = typer.Option("local", help="evaluation backend: local or ray"),
     address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
     workers: int = typer.Option(None, min=1, help="ray: evaluation actors (default: one per CPU)"),
@@ -174,7 +219,7 @@ def run(
     from hcce.experiments.runner import resolve_experiment, run_experiment
     from hcce.progress import EpochProgress
 
-    exp = resolve_experiment(experiment)
+    exp = resolve_experiment(experiment, sets)
     out = out or Path("runs") / exp.name
     n = exp.epochs if epochs is None else epochs
     with EpochProgress(console, exp.name, n) as progress:
@@ -194,6 +239,7 @@ def run(
             command=" ".join(["hcce", *sys.argv[1:]]),
             allow_other_build=allow_other_build,
             notify=_note,
+            sets=sets,
         )
     console.print(f"run finished: {out} (champion {champion})")
 
@@ -218,23 +264,36 @@ def resume(
     allow_other_build: bool = typer.Option(
         False, help="go on where the run's epochs ran on another build class (recorded)"
     ),
+    sets: list[str] = typer.Option(
+        [], "--set", help="with --out: KEY=VALUE change of the copy's experiment (repeatable)"
+    ),
 ) -> None:
     """Continue a killed run from its last complete epoch (source runs: where it read them).
-    With --out, continue a copy of it, finished or not, e.g. for more epochs."""
+    With --out, continue a copy of it, finished or not, e.g. for more epochs or, with --set,
+    under changed settings (recorded)."""
     from hcce import store
     from hcce.experiments.runner import run_experiment
+    from hcce.experiments.spec import experiment_from_text
     from hcce.progress import EpochProgress
 
     rundir = store.RunDir.open(run_dir)
     if rundir.status == "finished" and out is None:
-        raise ValueError(
+        raise HcceError(
             f"{run_dir}: the run is finished; nothing to resume (to go on past it, continue a "
             "copy: --out NEW --epochs N)"
+        )
+    if sets and out is None:
+        raise HcceError(
+            f"{run_dir}: --set changes the experiment; continue a copy under it: --out NEW --set"
         )
     if epochs is not None:
         rundir.check_target_epochs(epochs)  # before anything starts or is written
     if out is not None:
-        store.RunDir.fork(run_dir, out)
+        changed = None
+        if sets:  # checked in full before the copy is made
+            source = str(run_dir / "config.toml")
+            changed = experiment_from_text(rundir.config_text, source, sets=tuple(sets)).text
+        store.RunDir.fork(run_dir, out, config_text=changed, changes=tuple(sets))
         done = rundir.latest_checkpoint()
         run_dir, rundir = out, store.RunDir.open(out)
         console.print(f"continuing a copy of the run from epoch {done} in {out}")
@@ -270,6 +329,9 @@ def replay(
     trials: int = typer.Option(
         None, min=1, help="trials per lifetime (default: the champion's experiment's T)"
     ),
+    sets: list[str] = typer.Option(
+        [], "--set", help="KEY=VALUE override of the champion's experiment (e.g. world.trials=6)"
+    ),
 ) -> None:
     """Run fresh lifetimes of a champion and print per-trial correctness and the measures."""
     import numpy as np
@@ -278,7 +340,7 @@ def replay(
     from hcce.experiments.criteria import parse_task
     from hcce.viz.criteria import trial_label
 
-    champ = rp.load(champion)
+    champ = rp.with_sets(rp.load(champion), sets)
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     schedule = parse_task(task)
@@ -338,6 +400,9 @@ def criteria(
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
     markdown: Path = typer.Option(None, help="also write the tables as Markdown to this file"),
     strict: bool = typer.Option(False, help="exit 1 unless every criterion passes"),
+    sets: list[str] = typer.Option(
+        [], "--set", help="KEY=VALUE override of the champion's experiment (e.g. world.trials=6)"
+    ),
 ) -> None:
     """Check a champion against issue 7's criteria (docs/criteria.md): success over fresh
     lifetimes, working memory, controls, win-stay / lose-shift, reversals."""
@@ -347,10 +412,10 @@ def criteria(
     from hcce.viz.criteria import tables
 
     if stage not in ("1", "2", "auto"):
-        raise ValueError(f"--stage {stage!r}: choose 1, 2 or auto")
+        raise HcceError(f"--stage {stage!r}: choose 1, 2 or auto")
     if markdown and not markdown.parent.is_dir():
-        raise ValueError(f"--markdown {markdown}: no such directory {markdown.parent}")
-    champ = rp.load(champion)
+        raise HcceError(f"--markdown {markdown}: no such directory {markdown.parent}")
+    champ = rp.with_sets(rp.load(champion), sets)
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     other = rp.load(control) if control else None

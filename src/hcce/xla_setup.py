@@ -9,6 +9,8 @@ from __future__ import annotations
 import os
 import sys
 
+from hcce.errors import HcceError
+
 _FLAG = "--xla_force_host_platform_device_count"
 
 
@@ -18,7 +20,7 @@ def configure_host_devices(count: int) -> None:
     An explicit device-count flag already in ``XLA_FLAGS`` wins: the user chose it.
     """
     if count < 1:
-        raise ValueError(f"host device count must be >= 1, got {count}")
+        raise HcceError(f"host device count must be >= 1, got {count}")
     if "jax" in sys.modules:
         return
     flags = os.environ.get("XLA_FLAGS", "")

@@ -27,6 +27,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from hcce.errors import HcceError
+
 
 def next_epoch(run_dir: Path, quick: bool):
     """The run's experiment (with its world shortened when ``quick``), the next epoch's
@@ -42,7 +44,7 @@ def next_epoch(run_dir: Path, quick: bool):
     engine = prepare(exp, sources, "jax").engine
     state = load_state(run, engine)
     if state is None:
-        raise ValueError(f"{run_dir}: the run has no checkpoint yet; nothing to benchmark")
+        raise HcceError(f"{run_dir}: the run has no checkpoint yet; nothing to benchmark")
     pops, asm = coevo.epoch_assemblies(engine, state)
     batch = assembly.batch(engine.hierarchy, pops, asm.unique)
     if quick:

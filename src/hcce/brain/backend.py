@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 
+from hcce.errors import HcceError
 from hcce.neural import native
 from hcce.neural.network import init_state, motor_from_motor_agent
 from hcce.neural.network import step as jax_step
@@ -59,7 +60,7 @@ def read_out(ops: BrainOps, prepared: Any, state: Any, lesion, record: tuple[str
 def resolve_backend(name: str = "auto") -> str:
     """``auto`` -> ``native`` on CPU where the kernel loads, else ``jax``."""
     if name not in (*BACKENDS, "auto"):
-        raise ValueError(f"unknown brain backend {name!r}; choose auto, jax or native")
+        raise HcceError(f"unknown brain backend {name!r}; choose auto, jax or native")
     if name == "auto":
         on_cpu = jax.default_backend() == "cpu"
         return "native" if on_cpu and native.available()[0] else "jax"

@@ -26,6 +26,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from hcce.errors import HcceError
 from hcce.neural.config import NeuralConfig
 from hcce.neural.spec import (
     DEFAULT_SENSORS,
@@ -39,7 +40,7 @@ from hcce.neural.spec import (
 FORMAT_VERSION = 1
 
 
-class ModelFileError(ValueError):
+class ModelFileError(HcceError):
     """A model file that cannot be used; the one-line message names file, line and problem."""
 
 
@@ -51,7 +52,16 @@ def line_of(text: str, needle: str) -> int | None:
     return None
 
 
-def where(source: str, text: str, needle: str) -> str:
+def where(source: str, text, needle: str) -> str:
+    """``source:line`` of ``needle`` in ``text``. ``text`` may also be layers of a composed
+    file, ``((source, text), ...)`` with the last written first: the first layer holding
+    ``needle`` is where it was set."""
+    if isinstance(text, tuple):
+        for layer_source, layer_text in text:
+            line = line_of(layer_text, needle)
+            if line:
+                return f"{layer_source}:{line}"
+        return source
     line = line_of(text, needle) if text else None
     return f"{source}:{line}" if line else source
 

@@ -3,8 +3,10 @@ one-line message that names the offending item (species, member, task, measure, 
 
 from __future__ import annotations
 
+from hcce.errors import HcceError
 
-class CoevoError(ValueError):
+
+class CoevoError(HcceError):
     """Base class of every bad-input error of :mod:`hcce.coevo`."""
 
 

@@ -183,7 +183,7 @@ def readaptation(trial_correct: np.ndarray, switch_trial: int) -> dict:
     """
     tc = np.asarray(trial_correct, bool)
     if not 1 <= switch_trial < tc.shape[1]:
-        raise ValueError(f"switch trial {switch_trial} must be in [1, T = {tc.shape[1]})")
+        raise ExperimentError(f"switch trial {switch_trial} must be in [1, T = {tc.shape[1]})")
     post = tc[:, switch_trial:]
     suffix = np.flip(np.logical_and.accumulate(np.flip(post, 1), 1), 1)  # all(post[:, j:])
     done = suffix[:, -1]
@@ -267,7 +267,7 @@ def parse_task(spec: str) -> str | list[str]:
     for part in spec.split(","):
         name, sep, count = part.strip().partition(":")
         if not sep or name.lower() not in STRATEGIES or not count.isdigit() or int(count) < 1:
-            raise ValueError(
+            raise ExperimentError(
                 f"--task {spec!r}: expected a strategy (ss, os, any) or STRATEGY:PAIRS,... "
                 "such as os:6,ss:6"
             )
@@ -287,7 +287,7 @@ def reversal_spec(first: int, second: int, trials: int) -> str:
 def check_seed(seed: int, name: str) -> int:
     """The replay seed of one check: distinct per (seed, check name), stable across versions."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"--seed must be an integer >= 0, got {seed!r}")
+        raise ExperimentError(f"--seed must be an integer >= 0, got {seed!r}")
     return int(np.random.SeedSequence([seed, zlib.crc32(name.encode())]).generate_state(1)[0])
 
 
@@ -427,9 +427,9 @@ def criteria(
     inborn-answer control is added (stage 1 defaults to the champion itself).
     """
     if str(stage) not in ("1", "2", "auto"):
-        raise ValueError(f"--stage {stage!r}: choose 1, 2 or auto")
+        raise ExperimentError(f"--stage {stage!r}: choose 1, 2 or auto")
     if isinstance(lifetimes, bool) or not isinstance(lifetimes, int) or lifetimes < 1:
-        raise ValueError(f"--lifetimes must be an integer >= 1, got {lifetimes!r}")
+        raise ExperimentError(f"--lifetimes must be an integer >= 1, got {lifetimes!r}")
     check_seed(seed, "")
     if control is not None:
         inborn_strategy(control, "--control")  # refuse a wrong control before any lifetime runs

@@ -51,6 +51,17 @@ def load(name_or_path: str) -> Champion:
     return Champion(exp, genomes, file.source, file.record)
 
 
+def with_sets(champion: Champion, sets: Sequence[str]) -> Champion:
+    """The champion under its experiment with ``KEY=VALUE`` overrides (``--set``): e.g.
+    ``world.trials=6``; the model must still fit its genomes."""
+    if not sets:
+        return champion
+    exp = experiment_from_text(champion.experiment.text, champion.source, sets=tuple(sets))
+    if exp.model.genome_lengths() != champion.experiment.model.genome_lengths():
+        raise ExperimentError(f"{champion.source}: --set changes the model its genomes encode")
+    return dataclasses.replace(champion, experiment=exp)
+
+
 def with_trials(champion: Champion, trials: int) -> Champion:
     """The champion judged on lifetimes of ``trials`` trials (its experiment's own T by
     default). A lifetime is causal, so its first trials are those of a longer one: a champion

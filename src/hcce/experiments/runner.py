@@ -13,11 +13,11 @@ is that individual and a seeded one starts as copies of it (``hcce run redesign-
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import platform
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -27,36 +27,43 @@ from hcce.brain import build_class as builds
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
 from hcce.brain.rollout import chunk_for_memory, device_memory_budget
+from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, measure_names
 from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
     experiment_from_text,
-    load_experiment,
 )
 from hcce.experiments.summary import epoch_budget
 
-BUILTIN = "builtin"
-
 
 def builtin_experiments() -> list[str]:
-    folder = resources.files(__package__) / BUILTIN
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    return compose.builtin_names()
 
 
-def resolve_experiment(name_or_path: str | Path) -> Experiment:
-    """A path to an experiment file, or the name of a shipped one (``hcce run motor``)."""
-    path = Path(name_or_path)
+def resolve_experiment(name_or_path: str | Path, sets: Sequence[str] = ()) -> Experiment:
+    """A path to an experiment file, or the name of a shipped one (``hcce run motor``,
+    ``shipped:motor``), with its bases and the ``sets`` overrides applied."""
+    text = str(name_or_path)
+    path = Path(text)
     # A directory (a run named like its experiment: runs/wm-ss) is not an experiment file.
-    if path.suffix == ".toml" or path.is_file():
-        return load_experiment(path)
-    file = resources.files(__package__) / BUILTIN / f"{name_or_path}.toml"
-    if not file.is_file():
-        known = ", ".join(builtin_experiments())
-        raise ExperimentError(f"no experiment file {name_or_path!r} (shipped: {known})")
-    with resources.as_file(file) as real:
-        return load_experiment(real)
+    is_file = path.is_file()
+    shipped = text.removeprefix("shipped:")
+    plain_name = not text.startswith("shipped:") and not compose.is_path(text)
+    if plain_name and is_file and shipped in compose.builtin_names():
+        raise ExperimentError(
+            f"{text!r} is both the file ./{text} and a shipped experiment: name the file "
+            f"as ./{text} or the shipped one as shipped:{text}"
+        )
+    if text.startswith("shipped:") or not (compose.is_path(text) or is_file):
+        resolved = compose.resolve(f"shipped:{shipped}", sets)
+        source = f"shipped:{shipped}"
+    else:
+        resolved = compose.resolve(str(path) if compose.is_path(text) else f"./{text}", sets)
+        source = str(path)
+    exp = experiment_from_text(resolved.text, source, resolved.origin)
+    return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
 
 
 def source_runs(exp: Experiment) -> set[str]:
@@ -217,6 +224,7 @@ def run_experiment(
     command: str = "",
     allow_other_build: bool = False,
     notify: Callable[[str], None] = lambda text: None,
+    sets: Sequence[str] = (),
 ) -> Path:
     """Run (or resume) an experiment into ``out``; returns the champion file.
 
@@ -224,8 +232,9 @@ def run_experiment(
     evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``, ``workers`` and
     ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
     is written. A resume on another build class than the run's is refused unless
-    ``allow_other_build`` (:func:`resume_build`); ``notify`` hears what the run says."""
-    exp = resolve_experiment(name_or_path)
+    ``allow_other_build`` (:func:`resume_build`); ``notify`` hears what the run says;
+    ``sets``: ``KEY=VALUE`` overrides of the experiment (:mod:`hcce.experiments.compose`)."""
+    exp = resolve_experiment(name_or_path, sets)
     out = Path(out)
     loaded = resolve_sources(exp, out, sources or {})
     setup = prepare(exp, loaded, brain)
@@ -236,6 +245,8 @@ def run_experiment(
     meta = {
         "command": command,
         "epochs": n_epochs,
+        "bases": list(exp.bases),  # what the experiment extends, the first base first
+        "sets": list(exp.sets),  # and the overrides applied on top
         "sources": sorted(source_runs(exp)),
         # where they were read from, so `hcce resume` finds them again
         "source_dirs": source_dirs(exp, out, sources or {}),

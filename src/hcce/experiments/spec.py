@@ -34,6 +34,7 @@ from typing import Any
 
 from hcce.brain.model import ModelFileError, model_from_dict, parse_toml, where
 from hcce.coevo.spec import Operators
+from hcce.errors import HcceError
 from hcce.neural.spec import NetworkSpec
 from hcce.world.config import WorldConfig
 from hcce.world.protocol import strategy_id
@@ -44,13 +45,14 @@ TOP_KEYS = {
     "evaluation", "tasks", "measures", "ps", "species",
 }  # fmt: skip
 SPECIES_KEYS = {"members", "size", "fitness", "secondary", "operators", "seed", "frozen", "from"}
+WORLD_KEYS = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps"}
 EVAL_KEYS = {
     "coverage", "chunk_size", "backend", "champion_candidates", "champion_lifetimes",
     "lifetimes",
 }  # fmt: skip
 
 
-class ExperimentError(ValueError):
+class ExperimentError(HcceError):
     """An experiment that cannot be run; the one-line message names file, line and problem."""
 
 
@@ -94,7 +96,9 @@ class Experiment:
     species: tuple[SpeciesDecl, ...]
     evaluation: Evaluation
     source: str = "<experiment>"
-    text: str = ""
+    text: str = ""  # the resolved experiment: what a run stores
+    bases: tuple[str, ...] = ()  # what it extends, the first base first
+    sets: tuple[str, ...] = ()  # the --set overrides applied
 
 
 def _fail(source: str, text: str, needle: str, message: str) -> ExperimentError:
@@ -136,9 +140,8 @@ def _tasks(table: Any, world: WorldConfig, source: str, text: str) -> dict[str, 
 def _world(table: Any, source: str, text: str) -> WorldConfig:
     if not isinstance(table, dict):
         raise ExperimentError(f"{source}: [world] must be a table")
-    allowed = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps"}
     for key in table:
-        if key not in allowed:
+        if key not in WORLD_KEYS:
             raise _fail(source, text, key, f"unknown world setting {key!r}")
     try:
         return WorldConfig(**table)
@@ -209,12 +212,23 @@ def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[Sp
     return tuple(decls)
 
 
-def experiment_from_text(text: str, source: str = "<experiment>") -> Experiment:
-    """Parse and validate an experiment file's text (``source`` names it in errors)."""
+def experiment_from_text(
+    text: str, source: str = "<experiment>", origin=None, sets: tuple[str, ...] = ()
+) -> Experiment:
+    """Parse and validate an experiment's text (``source`` names it in errors). A text that
+    extends a base, or given ``--set`` overrides ``sets``, is resolved first
+    (:mod:`hcce.experiments.compose`); ``origin``: the layers errors are located in."""
     try:
         data = parse_toml(text, source)
     except ModelFileError as exc:
         raise ExperimentError(str(exc)) from None
+    if "extends" in data or "replace" in data or sets:
+        from hcce.experiments.compose import from_text
+
+        resolved = from_text(text, source, sets)
+        exp = experiment_from_text(resolved.text, source, resolved.origin)
+        return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
+    text, shown = (text, text) if origin is None else (origin, text)
     for key in data:
         if key not in TOP_KEYS:
             raise _fail(source, text, key, f"unknown experiment key {key!r}")
@@ -254,14 +268,15 @@ def experiment_from_text(text: str, source: str = "<experiment>") -> Experiment:
         species=_species(data, model, source, text),
         evaluation=Evaluation(**evaluation),
         source=source,
-        text=text,
+        text=shown,
     )
 
 
-def load_experiment(path: str | Path) -> Experiment:
+def load_experiment(path: str | Path, sets: tuple[str, ...] = ()) -> Experiment:
+    """An experiment file, its bases (``extends``) and ``sets`` applied."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
         raise ExperimentError(f"{path}: cannot read the experiment ({exc.strerror})") from None
-    return experiment_from_text(text, str(path))
+    return experiment_from_text(text, str(path), sets=tuple(sets))

@@ -8,6 +8,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hcce.errors import HcceError
+
+
+class NeuralConfigError(HcceError):
+    """A neural setting ([neural] of a model) out of its range."""
+
+
 READOUTS = ("push_pull", "mean")
 
 
@@ -32,11 +39,15 @@ class NeuralConfig:
 
     def __post_init__(self) -> None:
         if self.readout not in READOUTS:
-            raise ValueError(f"unknown motor readout {self.readout!r}; choose one of {READOUTS}")
+            raise NeuralConfigError(
+                f"unknown motor readout {self.readout!r}; choose one of {READOUTS}"
+            )
         for name in ("alpha_range", "beta_range", "theta_range", "terminal_range"):
             lo, hi = getattr(self, name)
             if not lo <= hi:
-                raise ValueError(f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
+                raise NeuralConfigError(
+                    f"{name} must be (low, high) with low <= high, got {(lo, hi)}"
+                )
         for name in ("radius_max", "eta_max", "gain_max", "v_max"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+                raise NeuralConfigError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import jax
 import numpy as np
 
+from hcce.errors import HcceError
 from hcce.neural.config import NeuralConfig
 from hcce.neural.spec import CORTICAL_GENOME_LENGTH
 
@@ -28,7 +29,7 @@ SET_NAMES = tuple(f"{s}->{t}" for s, t in SYNAPSE_SETS)
 N_RULES = 10
 
 
-class GenomeError(ValueError):
+class GenomeError(HcceError):
     """A genome of the wrong length or with values outside [0, 1]; names the genome."""
 
 

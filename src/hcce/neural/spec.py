@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from hcce.errors import HcceError
 from hcce.neural.config import NeuralConfig
 
 CORTICAL_GENOME_LENGTH = 36
 DEFAULT_SENSORS = (("distance", 8), ("light", 8), ("reward", 8))
 
 
-class NetworkSpecError(ValueError):
+class NetworkSpecError(HcceError):
     """A model description that cannot be built; the message names the offending item."""
 
 

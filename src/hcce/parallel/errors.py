@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from hcce.errors import HcceError
 
-class BackendError(ValueError):
+
+class BackendError(HcceError):
     """A backend cannot start or cannot finish: bad address, missing extra, version skew."""

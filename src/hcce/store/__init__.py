@@ -20,6 +20,7 @@ SQLite. Every write is atomic (temp file, fsync, rename); every failure is a one
 """
 
 from .champion import (
+    ALIASES,
     SHIPPED,
     ChampionFile,
     champion_path,
@@ -42,6 +43,7 @@ from .metrics import Metrics
 from .rundir import RunDir, latest_build
 
 __all__ = [
+    "ALIASES",
     "SHIPPED",
     "ChampionFile",
     "Checkpoint",

@@ -149,6 +149,9 @@ def save_champion(
 
 
 SHIPPED = "shipped:"  # prefix naming a shipped champion explicitly
+# Older names of shipped champions -> the name they are shipped under now (a champion is named
+# after the experiment that made it).
+ALIASES = {"redesign": "redesign-pm-t12"}
 
 
 def _package_dir() -> Traversable:
@@ -163,16 +166,27 @@ def shipped_champions() -> list[str]:
     return sorted(p.name[:-4] for p in d.iterdir() if p.name.endswith(".npz"))
 
 
+def shipped_name(name: str) -> str | None:
+    """The shipped champion a name means (an alias resolved), or None."""
+    name = ALIASES.get(name, name)
+    return name if name and _package_dir().joinpath(name + ".npz").is_file() else None
+
+
 def _locate(name_or_path: str | Path) -> tuple[Location, str]:
     """(directory, stem) of a champion; ``shipped:NAME`` is the shipped one even where a file
-    or directory of that name is at hand."""
+    or directory of that name is at hand, and a bare name that is both refuses to guess."""
     text = str(name_or_path)
     if text.startswith(SHIPPED):
-        name = text[len(SHIPPED) :]
-        if name and _package_dir().joinpath(name + ".npz").is_file():
+        name = shipped_name(text[len(SHIPPED) :])
+        if name:
             return _package_dir(), name
-        return _locate_failed(name or text)
+        return _locate_failed(text[len(SHIPPED) :] or text)
     p = Path(name_or_path)
+    bare = "/" not in text and "\\" not in text and p.suffix not in (".npz", ".json")
+    if bare and shipped_name(text) and (p.exists() or p.with_name(p.name + ".npz").is_file()):
+        raise StoreError(
+            f"{text!r} is both ./{text} and a shipped champion: name ./{text} or shipped:{text}"
+        )
     if p.is_dir():
         if not (p / CHAMPION).exists():
             what = "run has no champion yet" if (p / RUN_JSON).is_file() else "no champion.npz"
@@ -186,9 +200,9 @@ def _locate(name_or_path: str | Path) -> tuple[Location, str]:
         return p.parent, p.name
     if p.suffix in (".npz", ".json") or "/" in text or "\\" in text or text in ("", ".", ".."):
         raise fail(p, "no such champion file or run directory")
-    d = _package_dir()
-    if d.joinpath(text + ".npz").is_file():
-        return d, text
+    name = shipped_name(text)
+    if name:
+        return _package_dir(), name
     return _locate_failed(text)
 
 

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hcce.errors import HcceError
 
-class StoreError(ValueError):
+
+class StoreError(HcceError):
     """A run directory, checkpoint, metrics database or champion file cannot be used."""
 
 

@@ -14,10 +14,10 @@
       .lock             held (flock) by the one process writing the run
 
 Nothing finished is ever lost: :meth:`RunDir.create` refuses a directory holding a finished
-run, refuses an unfinished one unless asked to resume (and then only with the same config and
-seed), and refuses a non-empty directory that is not a run. A writer holds an exclusive
-``flock`` on ``.lock`` (released by the kernel if the process is killed), so two processes
-cannot write one run.
+run, refuses an unfinished one unless asked to resume (and then only with the same config, in
+tables and values, and seed), and refuses a non-empty directory that is not a run. A writer
+holds an exclusive ``flock`` on ``.lock`` (released by the kernel if the process is killed),
+so two processes cannot write one run.
 """
 
 from __future__ import annotations
@@ -66,6 +66,15 @@ def latest_build(info: Mapping) -> dict | None:
             return entry["build"]
     backend = info.get("backend")
     return backend.get("build") if isinstance(backend, dict) else None
+
+
+def _same_config(old: str, new: str) -> bool:
+    """The same experiment: the same tables and values (comments and layout aside, so a
+    run started from an experiment file resumes from its resolved text and back)."""
+    try:
+        return tomllib.loads(old) == tomllib.loads(new)
+    except tomllib.TOMLDecodeError:
+        return old == new
 
 
 def _is_run(path: Path) -> bool:
@@ -125,7 +134,7 @@ class RunDir:
                 old_config = (path / CONFIG).read_text(encoding="utf-8")
             except OSError as e:
                 raise fail(path / CONFIG, f"cannot read config ({e.strerror or e})") from e
-            if old_config != config_text or info.get("seed") != int(seed):
+            if not _same_config(old_config, config_text) or info.get("seed") != int(seed):
                 raise fail(
                     path,
                     "holds an unfinished run with a different config or seed; "
@@ -174,15 +183,24 @@ class RunDir:
         return run
 
     @classmethod
-    def fork(cls, source: str | Path, path: str | Path) -> None:
+    def fork(
+        cls,
+        source: str | Path,
+        path: str | Path,
+        config_text: str | None = None,
+        changes: tuple[str, ...] = (),
+    ) -> None:
         """Copy run ``source`` (finished or not, but not being written) into the new directory
         ``path`` as an unfinished run that goes on from its last complete epoch: config,
         checkpoints and metrics are copied, the champion and summary are not, and run.json
-        (written last) records where it came from. ``source`` is only read."""
+        (written last) records where it came from. ``config_text``: the copy goes on under
+        this config instead (``changes``: what changed, recorded). ``source`` is only read."""
         import contextlib
         import shutil
         import sqlite3
 
+        if config_text is not None:
+            _check_toml(config_text, str(Path(path) / CONFIG))
         src = cls.open(source)
         latest = src.latest_checkpoint()  # verified
         if latest is None:
@@ -202,7 +220,7 @@ class RunDir:
                 contextlib.closing(sqlite3.connect(path / METRICS)) as b,
             ):
                 a.backup(b)  # a consistent copy, whatever the source's journal holds
-        atomic.write_text(path / CONFIG, src.config_text)
+        atomic.write_text(path / CONFIG, src.config_text if config_text is None else config_text)
         info = {
             **src.info,
             "format_version": FORMAT_VERSION,
@@ -211,7 +229,12 @@ class RunDir:
             # the build its epochs last ran on (resumes are not copied)
             "backend": {**(src.info.get("backend") or {}), "build": src.build},
             "resumes": [],
-            "forked_from": {"path": str(src.path.resolve()), "epoch": latest, "at": now()},
+            "forked_from": {
+                "path": str(src.path.resolve()),
+                "epoch": latest,
+                "at": now(),
+                "changes": list(changes),
+            },
         }
         atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from hcce import store
 from hcce.brain.build_class import describe as describe_build
+from hcce.errors import HcceError
 from hcce.store import latest_build
 from hcce.viz import html as h
 
@@ -308,7 +309,7 @@ def build_report(
     import importlib.util
 
     if importlib.util.find_spec("matplotlib") is None:
-        raise ValueError("hcce report draws with matplotlib: pip install 'hcce[plot]'")
+        raise HcceError("hcce report draws with matplotlib: pip install 'hcce[plot]'")
     r = _Run(Path(run_dir))
     from hcce.viz.fitness import read_fitness
 
@@ -358,7 +359,7 @@ def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Pa
 
     r = _Run(Path(run_dir))
     if r.metrics is None or not len(r.metrics.epochs()["epoch"]):
-        raise ValueError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
+        raise HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = {"fitness.png": fitness_figure(read_fitness(r.metrics), _tree_order(r))}

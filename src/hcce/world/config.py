@@ -15,6 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hcce.errors import HcceError
+
+
+class WorldConfigError(HcceError):
+    """A robot, sensor, maze or protocol setting out of its range."""
+
 
 @dataclass(frozen=True)
 class RobotConfig:
@@ -28,10 +34,10 @@ class RobotConfig:
     def __post_init__(self) -> None:
         for name in ("radius", "wheel_base", "v_max", "dt"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"RobotConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise WorldConfigError(f"RobotConfig.{name} must be > 0, got {getattr(self, name)}")
         # A step longer than the radius could jump the body through a zero-thickness wall.
         if self.v_max * self.dt >= self.radius:
-            raise ValueError(
+            raise WorldConfigError(
                 f"RobotConfig.v_max*dt = {self.v_max * self.dt:.4g} m must be below the "
                 f"radius {self.radius} m (a step could tunnel through a wall)"
             )
@@ -47,11 +53,13 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         if not self.distance_range > 0:
-            raise ValueError(f"SensorConfig.distance_range must be > 0, got {self.distance_range}")
+            raise WorldConfigError(
+                f"SensorConfig.distance_range must be > 0, got {self.distance_range}"
+            )
         if not self.light_d0 > 0:
-            raise ValueError(f"SensorConfig.light_d0 must be > 0, got {self.light_d0}")
+            raise WorldConfigError(f"SensorConfig.light_d0 must be > 0, got {self.light_d0}")
         if not self.noise_sigma >= 0:
-            raise ValueError(f"SensorConfig.noise_sigma must be >= 0, got {self.noise_sigma}")
+            raise WorldConfigError(f"SensorConfig.noise_sigma must be >= 0, got {self.noise_sigma}")
 
 
 @dataclass(frozen=True)
@@ -80,21 +88,21 @@ class MazeConfig:
     def __post_init__(self) -> None:
         for name in ("stem_length", "stem_width", "arm_width", "arm_reach", "end_zone_length"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"MazeConfig.{name} must be > 0, got {getattr(self, name)}")
+                raise WorldConfigError(f"MazeConfig.{name} must be > 0, got {getattr(self, name)}")
         if not self.jitter_xy >= 0 or not self.jitter_heading_deg >= 0:
-            raise ValueError("MazeConfig.jitter_xy and jitter_heading_deg must be >= 0")
+            raise WorldConfigError("MazeConfig.jitter_xy and jitter_heading_deg must be >= 0")
         if self.arm_reach <= self.stem_width / 2:
-            raise ValueError(
+            raise WorldConfigError(
                 f"MazeConfig.arm_reach {self.arm_reach} m must exceed half the stem width "
                 f"{self.stem_width / 2} m"
             )
         if self.end_zone_length > self.arm_reach - self.stem_width / 2:
-            raise ValueError(
+            raise WorldConfigError(
                 f"MazeConfig.end_zone_length {self.end_zone_length} m is longer than the arm "
                 f"beyond the stem ({self.arm_reach - self.stem_width / 2:.4g} m)"
             )
         if not 0 < self.lamp_height < self.stem_length:
-            raise ValueError(
+            raise WorldConfigError(
                 f"MazeConfig.lamp_height {self.lamp_height} m must lie inside the stem "
                 f"(0, {self.stem_length})"
             )
@@ -122,17 +130,19 @@ class WorldConfig:
         for name in ("pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
-                raise ValueError(f"WorldConfig.{name} must be an int, got {value!r}")
+                raise WorldConfigError(f"WorldConfig.{name} must be an int, got {value!r}")
         for name in ("pair_steps", "cue_steps", "reward_steps", "trials"):
             if getattr(self, name) < 1:
-                raise ValueError(f"WorldConfig.{name} must be >= 1, got {getattr(self, name)}")
+                raise WorldConfigError(
+                    f"WorldConfig.{name} must be >= 1, got {getattr(self, name)}"
+                )
         if self.pair_steps <= self.cue_steps:
-            raise ValueError(
+            raise WorldConfigError(
                 f"WorldConfig.pair_steps (M={self.pair_steps}) must be longer than the cue "
                 f"(cue_steps={self.cue_steps})"
             )
         if not 0 <= self.hold_steps < self.pair_steps:
-            raise ValueError(
+            raise WorldConfigError(
                 f"WorldConfig.hold_steps {self.hold_steps} must be in [0, M={self.pair_steps})"
             )
         _check_fits(self.robot, self.maze)
@@ -152,7 +162,7 @@ def _check_fits(robot: RobotConfig, maze: MazeConfig) -> None:
     diameter = 2 * robot.radius
     for name in ("stem_width", "arm_width"):
         if getattr(maze, name) <= diameter:
-            raise ValueError(
+            raise WorldConfigError(
                 f"MazeConfig.{name} {getattr(maze, name)} m is not wider than the robot "
                 f"(diameter {diameter} m)"
             )
@@ -160,7 +170,7 @@ def _check_fits(robot: RobotConfig, maze: MazeConfig) -> None:
     y_low = maze.start_y - maze.jitter_xy - robot.radius
     y_high = maze.start_y + maze.jitter_xy + robot.radius
     if x_room < 0 or y_low < 0 or y_high > maze.stem_length:
-        raise ValueError(
+        raise WorldConfigError(
             f"MazeConfig start ({maze.start_x}, {maze.start_y}) with jitter {maze.jitter_xy} m "
             f"puts the robot into a wall"
         )

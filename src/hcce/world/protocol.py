@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.world.config import WorldConfig
+from hcce.world.config import WorldConfig, WorldConfigError
 from hcce.world.maze import LEFT, RIGHT
 
 # Phases of a pair (DESIGN §4).
@@ -54,10 +54,12 @@ def strategy_id(name: str | int) -> int:
     """``"ss"``/``"os"``/``"any"`` (or its id) -> its id; a clear error otherwise."""
     if isinstance(name, str):
         if name.lower() not in STRATEGIES:
-            raise ValueError(f"unknown strategy {name!r}; choose one of: {', '.join(STRATEGIES)}")
+            raise WorldConfigError(
+                f"unknown strategy {name!r}; choose one of: {', '.join(STRATEGIES)}"
+            )
         return STRATEGIES[name.lower()]
     if isinstance(name, bool) or int(name) != name or int(name) not in STRATEGIES.values():
-        raise ValueError(f"unknown strategy id {name!r}; ids are 0 (ss), 1 (os), 2 (any)")
+        raise WorldConfigError(f"unknown strategy id {name!r}; ids are 0 (ss), 1 (os), 2 (any)")
     return int(name)
 
 
@@ -70,7 +72,7 @@ def strategy_schedule(strategy: str | int | Sequence[str | int], config: WorldCo
         return np.full(config.n_pairs, strategy_id(strategy), np.int32)
     ids = [strategy_id(s) for s in strategy]
     if len(ids) != config.n_pairs:
-        raise ValueError(
+        raise WorldConfigError(
             f"a strategy schedule needs one entry per pair (2·T = {config.n_pairs}), got {len(ids)}"
         )
     return np.asarray(ids, np.int32)

@@ -33,6 +33,7 @@ from pathlib import Path
 import jax
 import jaxlib
 
+from hcce.errors import HcceError
 from hcce.host import cpu_flags
 
 # What each level needs, as /proc/cpuinfo names the features (``abm`` is LZCNT). The OS must
@@ -58,7 +59,7 @@ LINK_FLAGS = ("-shared", "-fopenmp")
 TARGET_PREFIX = "hcce_brain_step"
 
 
-class NativeUnavailable(RuntimeError):
+class NativeUnavailable(HcceError, RuntimeError):
     """The native kernel cannot be used here; the message says why."""
 
 
@@ -120,7 +121,7 @@ def native_vector(flags: frozenset[str] | None = None) -> int:
     env = os.environ.get("HCCE_VECTOR")
     if env:
         if env not in ("4", "8", "16"):
-            raise ValueError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
+            raise HcceError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
         return int(env)
     return 8
 
