@@ -291,8 +291,8 @@ def resume(
     if out is not None:
         changed = None
         if sets:  # checked in full before the copy is made
-            source = str(run_dir / "config.toml")
-            changed = experiment_from_text(rundir.config_text, source, sets=tuple(sets)).text
+            config_file = str(run_dir / "config.toml")
+            changed = experiment_from_text(rundir.config_text, config_file, sets=tuple(sets)).text
         store.RunDir.fork(run_dir, out, config_text=changed, changes=tuple(sets))
         done = rundir.latest_checkpoint()
         run_dir, rundir = out, store.RunDir.open(out)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from experiment_cases import STAGE_1, write
 from typer.testing import CliRunner
 
+from experiment_cases import STAGE_1, write
 from hcce import store
 from hcce.brain import build_class as builds
 from hcce.cli import app

@@ -60,7 +60,7 @@ def resolve_experiment(name_or_path: str | Path, sets: Sequence[str] = ()) -> Ex
         resolved = compose.resolve(f"shipped:{shipped}", sets)
         source = f"shipped:{shipped}"
     else:
-        resolved = compose.resolve(str(path) if compose.is_path(text) else f"./{text}", sets)
+        resolved = compose.resolve(text if compose.is_path(text) else f"./{text}", sets)
         source = str(path)
     exp = experiment_from_text(resolved.text, source, resolved.origin)
     return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
