@@ -10,7 +10,11 @@ from hcce.experiments import replay as rp
 
 
 def test_shipped_champions_are_listed() -> None:
-    assert {"motor", "wm-ss", "wm-os", "redesign"} <= set(store.shipped_champions())
+    # named after the experiments that made them; the older name an alias
+    assert {"motor", "wm-ss", "wm-os", "redesign-pm-t12"} <= set(store.shipped_champions())
+    for name in store.shipped_champions():
+        assert store.load_champion(name).experiment == name
+    assert store.load_champion("redesign").source == store.load_champion("redesign-pm-t12").source
 
 
 def test_motor_champion_reaches_an_arm_in_every_pair() -> None:

@@ -69,8 +69,12 @@ def test_unfinished_run_needs_resume_with_the_same_config(tmp_path) -> None:
     with pytest.raises(StoreError, match="different config or seed"):
         _create(out, seed=8, resume=True)
     with pytest.raises(StoreError, match="different config or seed"):
-        RunDir.create(out, CONFIG + "# changed\n", "toy", seed=7, resume=True)
+        RunDir.create(out, CONFIG.replace("5", "6"), "toy", seed=7, resume=True)
     assert json.loads((out / "run.json").read_text())["resumes"] == []
+    # the same tables and values written otherwise (a resolved text, comments) are the same
+    same = "# resolved from toy.toml\n" + CONFIG.replace("epochs = 5", "epochs   =   5")
+    RunDir.create(out, same, "toy", seed=7, resume=True).close()
+    assert len(json.loads((out / "run.json").read_text())["resumes"]) == 1
     with _create(out, resume=True) as run:
         assert run.info["resumes"][0]["from_checkpoint"] is None
     # resume=True into an empty place simply starts
