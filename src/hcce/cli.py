@@ -513,6 +513,86 @@ def inspect(
         console.print(table)
 
 
+study_app = typer.Typer(
+    no_args_is_help=True,
+    help="Studies: a chain of stages over many seeds, success as rates (docs/studies.md).",
+)
+app.add_typer(study_app, name="study")
+
+
+@study_app.command("run")
+@friendly
+def study_run(
+    study: str = typer.Argument(..., help="study file or shipped name"),
+    out: Path = typer.Option(None, help="study directory (default studies/NAME)"),
+    seed: list[int] = typer.Option([], help="run only this seed (repeatable)"),
+    stage: list[str] = typer.Option([], help="run only this stage (repeatable)"),
+) -> None:
+    """Run a study, or go on with it where it stopped: every seed's chain of stages, each
+    stopped at its first met check and then tested on held-out lifetimes."""
+    from hcce.experiments.study import load_study, run_study
+
+    spec = load_study(study)
+    unknown = sorted(set(seed) - set(spec.seeds)) + sorted(
+        set(stage) - {s.name for s in spec.stages}
+    )
+    if unknown:
+        raise HcceError(f"{study}: no seed or stage {unknown[0]!r} in this study")
+    out = out or Path("studies") / spec.name
+    run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print)
+    _print_study(spec, out)
+
+
+@study_app.command("report")
+@friendly
+def study_report(
+    study_dir: Path = typer.Argument(..., help="a study directory"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+    csv: Path = typer.Option(None, help="also write one row per seed and stage to this CSV"),
+) -> None:
+    """Success per seed and stage, and the rates with Wilson 95% intervals."""
+    from hcce.experiments.study import collect, study_from_text
+
+    marker = study_dir / "study.toml"
+    if not marker.is_file():
+        raise HcceError(f"{study_dir}: not a study directory (no study.toml)")
+    spec = study_from_text(marker.read_text(encoding="utf-8"), str(marker))
+    data = collect(spec, study_dir)
+    if csv is not None:
+        import csv as csv_module
+
+        columns = ("seed", "stage", "met", "stopped_by_check", "epochs", "evaluations",
+                   "check_lifetimes", "wall_seconds", "command")  # fmt: skip
+        with open(csv, "w", newline="") as f:
+            writer = csv_module.writer(f)
+            writer.writerow(columns)
+            for row in data["results"]:
+                writer.writerow([row.get(c) for c in columns])
+    if as_json:
+        print(json.dumps(data))
+        return
+    _print_study(spec, study_dir, data)
+
+
+def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
+    from hcce.experiments.study import collect
+
+    data = data or collect(spec, study_dir)
+    table = Table(title=f"study {spec.name}: {len(spec.seeds)} seeds")
+    for column in ("seed", "stage", "met", "epochs", "evaluations", "test"):
+        table.add_column(column, overflow="fold")
+    for row in data["results"]:
+        test = ", ".join(f"{c['name']} {c['value']:.3g}" for c in row["test"]["checks"]
+                         if c["value"] is not None)  # fmt: skip
+        table.add_row(str(row["seed"]), row["stage"], "yes" if row["met"] else "no",
+                      str(row["epochs"]), f"{row['evaluations']:,}", test)  # fmt: skip
+    console.print(table)
+    for name, rate in data["rates"].items():
+        low, high = rate["wilson95"]
+        console.print(f"  {name}: {rate['met']}/{rate['runs']} met "
+                      f"(Wilson 95% {low:.0%}-{high:.0%})")  # fmt: skip
+
+
 def main() -> None:
     configure_host_devices(2)
     app()

@@ -459,3 +459,31 @@ def criteria(
     out["passed"] = all_pass(out["checks"], "criterion")
     out["controls_as_expected"] = all_pass(out["checks"], "control")
     return out
+
+
+def success_checks(
+    champion: rp.Champion,
+    stage: int,
+    lifetimes: int,
+    seed: int,
+    backend: str = "auto",
+    thresholds: Thresholds = Thresholds(),
+) -> list[dict]:
+    """A stage's success criterion alone, without the controls (what a study checks):
+    stage 0, every pair of every lifetime under ``any`` reaches an arm; stage 1, the
+    criteria of :func:`stage_1`; stage 2, every trial from ``from_trial`` on correct in
+    enough lifetimes under OS and under SS. Each a :func:`check` dict."""
+    th = thresholds
+    if stage == 0:
+        _, run = _run(champion, "any", "any", lifetimes, seed, backend, th)
+        return [check("pairs_reach_an_arm", run["pairs_correct"], ">=", 1.0, run["seed"])]
+    if stage == 1:
+        return stage_1(champion, lifetimes, seed, backend, th)["checks"]
+    if stage == 2:
+        out = []
+        for strategy in (OS, SS):
+            name = NAMES[strategy]
+            _, run = _run(champion, name, name, lifetimes, seed, backend, th)
+            out.append(check(f"{name}_success", run["success"], ">=", th.success, run["seed"]))
+        return out
+    raise ExperimentError(f"stage {stage!r}: a study checks stage 0, 1 or 2")

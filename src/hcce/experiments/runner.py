@@ -175,6 +175,7 @@ def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = 
 
 
 OnEpoch = Callable[[coevo.EcoState, dict], None]
+Stop = Callable[[coevo.EcoState, coevo.Engine, Callable], bool]
 
 
 class OtherBuild(ExperimentError):
@@ -225,6 +226,8 @@ def run_experiment(
     allow_other_build: bool = False,
     notify: Callable[[str], None] = lambda text: None,
     sets: Sequence[str] = (),
+    stop: Stop | None = None,
+    keep: store.KeepPolicy | None = None,
 ) -> Path:
     """Run (or resume) an experiment into ``out``; returns the champion file.
 
@@ -233,7 +236,10 @@ def run_experiment(
     ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
     is written. A resume on another build class than the run's is refused unless
     ``allow_other_build`` (:func:`resume_build`); ``notify`` hears what the run says;
-    ``sets``: ``KEY=VALUE`` overrides of the experiment (:mod:`hcce.experiments.compose`)."""
+    ``sets``: ``KEY=VALUE`` overrides of the experiment (:mod:`hcce.experiments.compose`);
+    ``stop(state, engine, evaluate)``: asked before each epoch whether to stop early (a
+    study's success check), then the champion is chosen as at the end; ``keep``: which
+    checkpoints survive (default all)."""
     exp = resolve_experiment(name_or_path, sets)
     out = Path(out)
     loaded = resolve_sources(exp, out, sources or {})
@@ -272,11 +278,13 @@ def run_experiment(
                 backend={"brain": evaluate.brain, "platform": platform.machine(),
                          "jax": _jax_info(), **described},
                 resume_record=record,
+                keep=keep,
             )
         )  # fmt: skip
         if resume and (run.info.get("meta") or {}).get("epochs") != n_epochs:
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
-        state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch)
+        halt = None if stop is None else (lambda st: stop(st, setup.engine, evaluate))
+        state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch, stop=halt)
         champion = coevo.select_champion(setup.engine, state, evaluate)
         path = store.save_coevo_champion(
             run,

@@ -98,8 +98,11 @@ def evolve(
     n_epochs: int,
     *,
     on_epoch: OnEpoch | None = None,
+    stop: Callable[[coevo.EcoState], bool] | None = None,
 ) -> coevo.EcoState:
-    """Run (or resume) until ``n_epochs`` epochs are complete, checkpointing each one."""
+    """Run (or resume) until ``n_epochs`` epochs are complete, checkpointing each one, or
+    until ``stop(state)`` says so. ``stop`` is asked before every epoch, so a resumed run
+    asks it again where an uninterrupted one last did and stops where that one stopped."""
     from .. import coevo
 
     run._check_writable()
@@ -107,7 +110,7 @@ def evolve(
     if state is None:
         state = coevo.init(engine, run.seed)
     run.metrics().truncate_after(state.epoch - 1)
-    while state.epoch < n_epochs:
+    while state.epoch < n_epochs and not (stop is not None and stop(state)):
         t0 = time.perf_counter()
         state, log = coevo.epoch(engine, state, evaluate)
         record_epoch(run, engine, state, log, time.perf_counter() - t0)

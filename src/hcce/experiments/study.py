@@ -1,0 +1,351 @@
+"""Studies: a chain of stages run from scratch over many seeds, each stage stopped at success
+and then tested on lifetimes nothing else used; results as rates over seeds (docs/studies.md).
+
+A study file (TOML)::
+
+    format_version = 1
+    name = "stage1-from-motor"
+    seeds = [1, 2, 3, 4, 5]
+    [check]                       # the stop-at-success check during a run
+    every = 10                    # epochs between checks
+    lifetimes = 20                # fresh lifetimes per task and check
+    [test]                        # the reported result, once the run stops
+    lifetimes = 50
+    [[stage]]
+    name = "wm-ss"
+    experiment = "wm-ss"          # shipped name or file (extends and set = [...] apply)
+    sources = { motor = "shipped:motor" }   # or "stage:NAME": the same seed's earlier stage
+    criterion = 1                 # 0 motor, 1 working memory, 2 learning from reward
+    epochs = 80                   # the budget
+
+Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
+at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
+seeds derived from ``TEST_BASE + S``: three disjoint streams, so stopping is a choice made on
+one and the reported success is measured on another.
+
+On disk, ``STUDY/study.toml`` (the study as run), and per seed and stage ``seed-S/STAGE/`` (a
+run directory keeping its last checkpoint) with ``seed-S/STAGE.checks.json`` (every check so
+far) and ``seed-S/STAGE.json`` (the stage's result, written last). Running the study again
+goes on where it stopped: a finished stage is skipped, an unfinished run resumed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hcce import store
+from hcce.brain.model import where
+from hcce.experiments import replay as rp
+from hcce.experiments.criteria import Thresholds, success_checks
+from hcce.experiments.spec import ExperimentError
+
+FORMAT = "hcce.study"
+CHECK_BASE, TEST_BASE = 1_000_000, 2_000_000
+MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
+STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
+STAGE_KEYS = {"name", "experiment", "set", "sources", "criterion", "epochs", "trials"}
+RESULT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    experiment: str
+    sets: tuple[str, ...] = ()
+    sources: dict[str, str] = field(default_factory=dict)  # source name -> location/stage:X
+    criterion: int = 1
+    epochs: int = 80
+    trials: int | None = None  # lifetime length of checks and test (stage 2: 6, the paper's)
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    seeds: tuple[int, ...]
+    stages: tuple[Stage, ...]
+    check_every: int = 10
+    check_lifetimes: int = 20
+    test_lifetimes: int = 50
+    source: str = "<study>"
+    text: str = ""
+
+
+def _int(value, label: str, at: str, low: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ExperimentError(f"{at}: {label} must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def study_from_text(text: str, source: str = "<study>") -> Study:
+    """Parse and check a study file; errors name the file and line."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ExperimentError(" ".join(f"{source}: malformed TOML: {exc}".split())) from None
+    at = lambda needle: where(source, text, needle)  # noqa: E731
+    for key in data:
+        if key not in STUDY_KEYS:
+            raise ExperimentError(f"{at(key)}: unknown study key {key!r}")
+    seeds = data.get("seeds")
+    if not isinstance(seeds, list) or not seeds or len(set(map(str, seeds))) != len(seeds):
+        raise ExperimentError(f"{at('seeds')}: seeds must be a list of distinct integers")
+    seeds = tuple(_int(s, "a seed", at("seeds")) for s in seeds)
+    check, test = data.get("check", {}), data.get("test", {})
+    if set(check) - {"every", "lifetimes"} or set(test) - {"lifetimes"}:
+        raise ExperimentError(f"{at('[check]')}: [check] takes every, lifetimes; [test] lifetimes")
+    stages = []
+    for entry in data.get("stage", []):
+        name = entry.get("name")
+        where_ = at(f'"{name}"') if isinstance(name, str) else at("[[stage]]")
+        unknown = sorted(set(entry) - STAGE_KEYS)
+        if unknown:
+            raise ExperimentError(f"{where_}: stage: unknown key {unknown[0]!r}")
+        if not isinstance(name, str) or not isinstance(entry.get("experiment"), str):
+            raise ExperimentError(f"{where_}: a stage needs a name and an experiment")
+        sources = entry.get("sources", {})
+        earlier = {s.name for s in stages}
+        for src, loc in sources.items():
+            if not isinstance(loc, str):
+                raise ExperimentError(f"{where_}: source {src!r} must be a location string")
+            if loc.startswith("stage:") and loc[6:] not in earlier:
+                raise ExperimentError(f"{where_}: source {src!r}: no earlier stage {loc[6:]!r}")
+        criterion = _int(entry.get("criterion", 1), "criterion", where_)
+        if criterion > 2:
+            raise ExperimentError(f"{where_}: criterion must be 0, 1 or 2, got {criterion}")
+        trials = entry.get("trials", 6 if criterion == 2 else None)
+        stages.append(
+            Stage(
+                name=name,
+                experiment=entry["experiment"],
+                sets=tuple(entry.get("set", ())),
+                sources=dict(sources),
+                criterion=criterion,
+                epochs=_int(entry.get("epochs", 80), "epochs", where_, 1),
+                trials=None if trials is None else _int(trials, "trials", where_, 1),
+            )
+        )
+        if stages[-1].epochs > MAX_EPOCHS:
+            raise ExperimentError(f"{where_}: at most {MAX_EPOCHS} epochs a stage")
+    if not stages:
+        raise ExperimentError(f"{source}: a study needs at least one [[stage]]")
+    return Study(
+        name=data.get("name", Path(source).stem),
+        description=data.get("description", ""),
+        seeds=seeds,
+        stages=tuple(stages),
+        check_every=_int(check.get("every", 10), "check every", at("every"), 1),
+        check_lifetimes=_int(check.get("lifetimes", 20), "check lifetimes", at("[check]"), 1),
+        test_lifetimes=_int(test.get("lifetimes", 50), "test lifetimes", at("[test]"), 1),
+        source=source,
+        text=text,
+    )
+
+
+def load_study(name_or_path: str | Path) -> Study:
+    """A study file, or the name of a shipped one (``hcce/experiments/studies/NAME.toml``)."""
+    from importlib import resources
+
+    path = Path(name_or_path)
+    if path.is_file():
+        return study_from_text(path.read_text(encoding="utf-8"), str(path))
+    shipped = resources.files(__package__) / "studies" / f"{name_or_path}.toml"
+    if shipped.is_file():
+        return study_from_text(shipped.read_text(encoding="utf-8"), f"shipped:{name_or_path}")
+    raise ExperimentError(f"{name_or_path}: no study file or shipped study of that name")
+
+
+# ---- seeds of the key streams ---------------------------------------------------------------
+def check_seed(seed: int, epoch: int) -> int:
+    return CHECK_BASE + 1000 * seed + epoch
+
+
+def test_seed(seed: int) -> int:
+    return TEST_BASE + seed
+
+
+# ---- running -------------------------------------------------------------------------------
+def _write_json(path: Path, data) -> None:
+    from hcce.store import atomic
+
+    atomic.write_json(path, data)
+
+
+def _read_json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _champion_of(exp, engine, state, evaluate, source: str) -> rp.Champion:
+    from hcce import coevo
+
+    champ = coevo.select_champion(engine, state, evaluate)
+    lengths = exp.model.genome_lengths()
+    genomes = {n: np.asarray(champ.genomes[n], np.float64).reshape(-1) for n in lengths}
+    return rp.Champion(exp, genomes, source, {})
+
+
+def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> dict:
+    if stage.trials is not None:
+        champion = rp.with_trials(champion, stage.trials)
+    checks = success_checks(champion, stage.criterion, lifetimes, seed, thresholds=Thresholds())
+    return {"met": all(c["passed"] for c in checks), "checks": checks}
+
+
+def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
+    out = {}
+    for name, loc in stage.sources.items():
+        out[name] = str(study_dir / f"seed-{seed}" / loc[6:]) if loc.startswith("stage:") else loc
+    return out
+
+
+def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print) -> dict:
+    """One seed's stage: run (or resume) it with a success check every ``check_every``
+    epochs, stop at the first check met, then test the champion on the test stream."""
+    from hcce.experiments.runner import resolve_experiment, run_experiment
+
+    base = study_dir / f"seed-{seed}"
+    out, result_path = base / stage.name, base / f"{stage.name}.json"
+    done = _read_json(result_path)
+    if done is not None:
+        return done
+    checks_path = base / f"{stage.name}.checks.json"
+    checks = {int(k): v for k, v in (_read_json(checks_path) or {}).items()}
+    exp = resolve_experiment(stage.experiment, stage.sets)
+    start = time.perf_counter()
+
+    def stop(state, engine, evaluate) -> bool:
+        if state.epoch == 0 or state.epoch % study.check_every:
+            return False
+        if state.epoch not in checks:  # a resumed run asks again where it stopped
+            champ = _champion_of(exp, engine, state, evaluate, f"{out} epoch {state.epoch}")
+            judged = _judge(champ, stage, study.check_lifetimes, check_seed(seed, state.epoch))
+            checks[state.epoch] = judged
+            _write_json(checks_path, {str(k): v for k, v in sorted(checks.items())})
+            say(f"seed {seed} {stage.name} epoch {state.epoch}: check "
+                f"{'met' if judged['met'] else 'not met'}")  # fmt: skip
+        return bool(checks[state.epoch]["met"])
+
+    base.mkdir(parents=True, exist_ok=True)
+    resume = store.RunDir.exists(out)
+    if resume and store.RunDir.open(out).status == "finished":
+        resume = False  # killed between the run's end and its test: only the test is left
+    else:
+        run_experiment(
+            stage.experiment, out, seed=seed, epochs=stage.epochs, resume=resume,
+            sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
+            keep=store.KeepPolicy(last=1), notify=say,
+            command=f"hcce study run {study.source} (seed {seed}, stage {stage.name})",
+        )  # fmt: skip
+    run = store.RunDir.open(out)
+    epochs = run.latest_checkpoint() or 0
+    met_at = next((e for e in sorted(checks) if checks[e]["met"]), None)
+    test = _judge(rp.load(str(out)), stage, study.test_lifetimes, test_seed(seed))
+    metrics = run.metrics().epochs()
+    result = {
+        "format": FORMAT,
+        "version": RESULT_VERSION,
+        "seed": seed,
+        "stage": stage.name,
+        "experiment": exp.name,
+        "stopped_by_check": met_at,
+        "epochs": epochs,
+        "evaluations": int(np.nansum(metrics["evaluations"])),
+        "checks": len(checks),
+        "check_lifetimes": len(checks) * study.check_lifetimes,
+        "met": bool(test["met"]),
+        "test": test,
+        "wall_seconds": (run.summary() or {}).get("wall_seconds"),
+        "study_seconds": time.perf_counter() - start,
+        "build": run.build,
+        "command": f"hcce study run {study.source} --seed {seed} --stage {stage.name}",
+    }
+    _write_json(result_path, result)
+    return result
+
+
+def run_study(
+    study: Study,
+    study_dir: str | Path,
+    *,
+    seeds: Sequence[int] | None = None,
+    stages: Sequence[str] | None = None,
+    say: Callable[[str], None] = print,
+) -> list[dict]:
+    """Run (or go on with) every seed's chain of stages, one after the other; a seed's chain
+    stops at its first stage that fails. Returns every stage result there is."""
+    study_dir = Path(study_dir)
+    study_dir.mkdir(parents=True, exist_ok=True)
+    marker = study_dir / "study.toml"
+    if marker.is_file():
+        old = tomllib.loads(marker.read_text(encoding="utf-8"))
+        if old != tomllib.loads(study.text):
+            raise ExperimentError(
+                f"{study_dir}: holds another study (its study.toml differs); "
+                "choose another directory"
+            )
+    else:
+        from hcce.store import atomic
+
+        atomic.write_text(marker, study.text)
+    results = []
+    for seed in seeds or study.seeds:
+        for stage in study.stages:
+            if stages and stage.name not in stages:
+                continue
+            result = run_stage(study, study_dir, seed, stage, say)
+            results.append(result)
+            say(f"seed {seed} {stage.name}: {'met' if result['met'] else 'NOT met'} "
+                f"(epochs {result['epochs']}, evaluations {result['evaluations']:,})")  # fmt: skip
+            if not result["met"]:
+                break
+    return results
+
+
+# ---- results -------------------------------------------------------------------------------
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score interval of k successes in n (95% by default); (0, 1) for n = 0."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def collect(study: Study, study_dir: str | Path) -> dict:
+    """Every stage result on disk and the success rates: per stage over the seeds whose run of
+    it has ended, and for the whole chain over the seeds whose chain has ended (all stages
+    met, or one failed: a chain stops at its first failure)."""
+    study_dir = Path(study_dir)
+    rows, chain_k, chain_n = [], 0, 0
+    for seed in study.seeds:
+        for i, stage in enumerate(study.stages):
+            result = _read_json(study_dir / f"seed-{seed}" / f"{stage.name}.json")
+            if result is None:
+                break  # still to run
+            rows.append(result)
+            if not result["met"] or i == len(study.stages) - 1:
+                chain_n += 1
+                chain_k += bool(result["met"])
+                break
+    rates = {}
+    for stage in study.stages:
+        got = [r for r in rows if r["stage"] == stage.name]
+        k = sum(bool(r["met"]) for r in got)
+        rates[stage.name] = {"met": k, "runs": len(got), "wilson95": list(wilson(k, len(got)))}
+    rates["chain"] = {"met": chain_k, "runs": chain_n, "wilson95": list(wilson(chain_k, chain_n))}
+    return {"study": study.name, "seeds": list(study.seeds), "results": rows, "rates": rates}
+
+
+def ecdf(values: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The empirical distribution of ``values``: sorted values and the fraction <= each."""
+    x = np.sort(np.asarray(values, np.float64))
+    return x, np.arange(1, len(x) + 1) / max(len(x), 1)

@@ -1,0 +1,161 @@
+"""Studies: stop at success, test on a stream of its own, resume after a kill equals an
+uninterrupted study, rates with Wilson intervals (hand-computed), the CLI report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from experiment_cases import stage_texts, write
+from hcce import store
+from hcce.cli import app
+from hcce.experiments import study as st
+from hcce.experiments.spec import ExperimentError
+
+
+def _study(tmp_path: Path, seeds=(1, 2), epochs: int = 4) -> st.Study:
+    s1, s2 = stage_texts("q", trials=1, pattern_measures=True)
+    one, two = write(tmp_path, "q1", s1), write(tmp_path, "q2", s2)
+    text = f"""
+format_version = 1
+name = "tiny"
+seeds = {list(seeds)}
+[check]
+every = 2
+lifetimes = 2
+[test]
+lifetimes = 2
+[[stage]]
+name = "q1"
+experiment = "{one}"
+criterion = 1
+epochs = {epochs}
+[[stage]]
+name = "q2"
+experiment = "{two}"
+sources = {{ q1 = "stage:q1" }}
+criterion = 2
+epochs = 2
+trials = 1
+"""
+    return st.study_from_text(text, str(write(tmp_path, "tiny-study", text)))
+
+
+def _pass_from_epoch(monkeypatch, first: int, calls: list) -> None:
+    """Checks pass from epoch ``first`` on (tests pass too); every call recorded."""
+    real = st.success_checks
+
+    def fake(champion, stage, lifetimes, seed, backend="auto", thresholds=None):
+        real_checks = real(champion, stage, lifetimes, seed, backend)
+        epoch = (seed - st.CHECK_BASE) % 1000 if seed < st.TEST_BASE else None
+        calls.append((stage, seed, epoch))
+        ok = epoch is None or epoch >= first
+        return [{**c, "passed": ok} for c in real_checks]
+
+    monkeypatch.setattr(st, "success_checks", fake)
+
+
+def test_a_run_stops_at_its_first_met_check_and_is_tested_apart(tmp_path, monkeypatch) -> None:
+    calls: list = []
+    _pass_from_epoch(monkeypatch, 4, calls)
+    study = _study(tmp_path, seeds=(1,), epochs=9)
+    results = st.run_study(study, tmp_path / "s", say=lambda _: None)
+    first = results[0]
+    assert first["stage"] == "q1" and first["stopped_by_check"] == 4 and first["epochs"] == 4
+    assert first["checks"] == 2 and first["met"]  # checked at 2 (not met) and 4 (met)
+    run = store.RunDir.open(tmp_path / "s" / "seed-1" / "q1")
+    assert run.status == "finished" and run.checkpoints.epochs() == [4]  # last one kept
+    check_seeds = {s for _, s, e in calls if e is not None}
+    test_seeds = {s for _, s, e in calls if e is None}
+    assert test_seeds == {st.test_seed(1)} and not check_seeds & test_seeds
+    assert results[1]["stage"] == "q2"  # the chain went on from the same seed's q1
+    q2 = store.RunDir.open(tmp_path / "s" / "seed-1" / "q2")
+    assert q2.info["meta"]["source_dirs"]["q1"] == str(tmp_path / "s" / "seed-1" / "q1")
+
+
+def test_a_budget_spent_unmet_is_a_recorded_failure(tmp_path) -> None:
+    study = _study(tmp_path, seeds=(3,), epochs=2)
+    (result,) = st.run_study(study, tmp_path / "s", say=lambda _: None)  # the chain stops
+    assert result["met"] is False and result["stopped_by_check"] is None
+    assert result["epochs"] == 2 and result["evaluations"] > 0
+    rates = st.collect(study, tmp_path / "s")["rates"]
+    assert rates["q1"] == {"met": 0, "runs": 1, "wilson95": list(st.wilson(0, 1))}
+    assert rates["q2"]["runs"] == 0 and rates["chain"]["met"] == 0 and rates["chain"]["runs"] == 1
+
+
+def test_a_killed_study_goes_on_to_the_uninterrupted_result(tmp_path, monkeypatch) -> None:
+    _pass_from_epoch(monkeypatch, 4, [])
+    study = _study(tmp_path, seeds=(2,), epochs=9)
+    clean = st.run_study(study, tmp_path / "clean", say=lambda _: None)
+
+    def killed(line: str) -> None:
+        if "epoch 2: check" in line:
+            raise KeyboardInterrupt  # after the check at epoch 2 is written
+
+    with pytest.raises(KeyboardInterrupt):
+        st.run_study(study, tmp_path / "killed", say=killed)
+    again = st.run_study(study, tmp_path / "killed", say=lambda _: None)
+    for a, b in zip(clean, again, strict=True):
+        drop = {"study_seconds", "wall_seconds", "build"}
+        assert {k: v for k, v in a.items() if k not in drop} == {
+            k: v for k, v in b.items() if k not in drop
+        }
+    for stage in ("q1", "q2"):
+        x = store.RunDir.open(tmp_path / "clean" / "seed-2" / stage).load_latest()
+        y = store.RunDir.open(tmp_path / "killed" / "seed-2" / stage).load_latest()
+        for name, array in x.arrays.items():
+            assert np.array_equal(array, y.arrays[name], equal_nan=True), (stage, name)
+
+
+def test_check_and_test_streams_are_disjoint() -> None:
+    seeds = range(0, 50)
+    checks = {st.check_seed(s, e) for s in seeds for e in range(1, st.MAX_EPOCHS + 1)}
+    tests = {st.test_seed(s) for s in seeds}
+    assert len(checks) == 50 * st.MAX_EPOCHS and not checks & tests
+
+
+def test_wilson_interval_matches_hand_computed_values() -> None:
+    assert st.wilson(0, 0) == (0.0, 1.0)
+    for (k, n), (low, high) in {
+        (8, 10): (0.4902, 0.9433),
+        (0, 10): (0.0, 0.2775),
+        (10, 10): (0.7225, 1.0),
+        (5, 10): (0.2366, 0.7634),
+        (1, 6): (0.0301, 0.5635),
+    }.items():
+        got = st.wilson(k, n)
+        assert got == pytest.approx((low, high), abs=5e-5), (k, n)
+
+
+def test_bad_study_files_are_named(tmp_path) -> None:
+    good = _study(tmp_path).text
+    for old, new, match in (
+        ("seeds = [1, 2]", "seeds = [1, 1]", "distinct"),
+        ("criterion = 2", "criterion = 5", "criterion must be 0, 1 or 2"),
+        ('"stage:q1"', '"stage:q9"', "no earlier stage 'q9'"),
+        ("[test]", "[test]\nfoo = 1", r"\[test\]"),
+        ('name = "tiny"', 'nme = "tiny"', "tiny-study.toml:3: unknown study key 'nme'"),
+    ):
+        with pytest.raises(ExperimentError, match=match):
+            st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))
+
+
+def test_cli_report_json_and_csv(tmp_path) -> None:
+    study = _study(tmp_path, seeds=(4,), epochs=2)
+    result = CliRunner().invoke(
+        app, ["study", "run", study.source, "--out", str(tmp_path / "s"), "--stage", "q1"]
+    )
+    assert result.exit_code == 0, result.output
+    report = CliRunner().invoke(
+        app, ["study", "report", str(tmp_path / "s"), "--json", "--csv", str(tmp_path / "r.csv")]
+    )
+    assert report.exit_code == 0, report.output
+    data = json.loads(report.output)
+    assert data["rates"]["q1"]["runs"] == 1 and len(data["results"]) == 1
+    assert (tmp_path / "r.csv").read_text().splitlines()[0].startswith("seed,stage,met")
+    other = CliRunner().invoke(app, ["study", "report", str(tmp_path)])
+    assert other.exit_code == 2 and "not a study directory" in other.stderr
