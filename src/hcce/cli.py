@@ -1,6 +1,6 @@
-"""The ``hcce`` command line: thin, calls importable functions of the modules (DESIGN §1).
+"""The ``hcce`` command line: thin, calls importable functions of the modules (docs/model.md §1).
 
-XLA flags are set before JAX is imported (DESIGN §10), so nothing here imports JAX at module
+XLA flags are set before JAX is imported (docs/model.md §10), so nothing here imports JAX at module
 level; each command imports what it needs. Bad input gets one line on stderr and exit code 2.
 """
 
@@ -31,7 +31,7 @@ app = typer.Typer(
 console = Console()
 errors = Console(stderr=True)
 
-# Benchmarks live inside the package (DESIGN §2); name -> module with run(quick, console).
+# Benchmarks live inside the package (docs/model.md §2); name -> module with run(quick, console).
 BENCHMARKS = {
     "rollout": "hcce.bench.rollout",
     "network": "hcce.bench.network",
@@ -133,7 +133,7 @@ def bench(
     chunks: int = typer.Option(4, min=1, help="epoch: how many of its chunks to time"),
 ) -> None:
     """Run a benchmark and print throughput ratios measured side by side (default: the
-    closed-loop rollout of the stage-2 model, DESIGN §9; ``epoch --run DIR``: a run's next
+    closed-loop rollout of the stage-2 model, docs/model.md §9; ``epoch --run DIR``: a run's next
     epoch, the native kernel's group path on and off)."""
     if name not in BENCHMARKS:
         known = ", ".join(BENCHMARKS)
@@ -404,7 +404,7 @@ def criteria(
         [], "--set", help="KEY=VALUE override of the champion's experiment (e.g. world.trials=6)"
     ),
 ) -> None:
-    """Check a champion against issue 7's criteria (docs/criteria.md): success over fresh
+    """Check a champion against the stage criteria (docs/criteria.md): success over fresh
     lifetimes, working memory, controls, win-stay / lose-shift, reversals."""
     from hcce.experiments import replay as rp
     from hcce.experiments.criteria import criteria as check_criteria

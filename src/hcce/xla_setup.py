@@ -1,4 +1,4 @@
-"""XLA flags that must be set before JAX is first imported (DESIGN §10).
+"""XLA flags that must be set before JAX is first imported (docs/model.md §10).
 
 XLA:CPU runs one computation on one core unless the host is split into several devices, so
 the CLI (and the test suite) call :func:`configure_host_devices` before importing ``jax``.

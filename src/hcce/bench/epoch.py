@@ -1,4 +1,4 @@
-"""Benchmark of an actual epoch (``hcce bench epoch --run DIR``, DESIGN §9): the assemblies the
+"""Benchmark of an actual epoch (``hcce bench epoch --run DIR``, model.md §9): the assemblies the
 run's next epoch evaluates (rebuilt from its newest checkpoint exactly as ``hcce run`` builds
 them: variation, coverage, unique assemblies), evaluated chunk by chunk as an epoch evaluates
 them, with the native kernel's group path on and off, side by side in one process.

@@ -1,7 +1,7 @@
-"""Network specs of the paper's models at DESIGN §7 sizes, for benchmarks.
+"""Network specs of the paper's models at docs/model.md §7 sizes, for benchmarks.
 
-The experiments (issue 5) will declare these in model files; until then the benchmarks build
-the stage-2 network here, straight from DESIGN §7's grids and links.
+The experiments declare these in model files; the benchmarks build
+the stage-2 network here, straight from docs/model.md §7's grids and links.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ STAGE2_LINKS = (
 
 
 def stage2_spec() -> NetworkSpec:
-    """The redesigned model of DESIGN §7 stage 2 (PFC->M1 kept)."""
+    """The redesigned model of docs/model.md §7 stage 2 (PFC->M1 kept)."""
     agents = tuple(AgentSpec(name, e, i) for name, (e, i) in GRIDS.items())
     links = tuple(LinkSpec(*name.split("->")) for name in STAGE2_LINKS)
     return NetworkSpec(agents=agents, links=links, motor="SC")

@@ -1,6 +1,6 @@
-"""Benchmark of the batched network step (``hcce bench network``), DESIGN §9.
+"""Benchmark of the batched network step (``hcce bench network``), docs/model.md §9.
 
-Times a lifetime chunk of the stage-2 network (DESIGN §7 grids) as one jitted ``lax.scan``
+Times a lifetime chunk of the stage-2 network (docs/model.md §7 grids) as one jitted ``lax.scan``
 for B = 1, 64, 256 assemblies, with weights fixed and with plasticity: the pure-JAX path on one
 XLA host device and split over two, the native C++ kernel (``hcce.neural.native``) on one and
 two threads, and the plain NumPy reference (``hcce.neural.reference``), all in one run.

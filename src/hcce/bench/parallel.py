@@ -6,7 +6,7 @@ lifetime) measured side by side on this machine, on one local Ray cluster of all
 with 1 worker (all CPUs) and with 2 workers (half each). Each backend first runs an untimed
 epoch (compilation, actor start-up), then the next epoch is timed (best of ``repeats``). Ray's
 overhead is ``t_ray - t_local``, also as a fraction of ``t_local``; the epoch's measures must
-be bit-identical across the three (DESIGN §8), which the table reports too.
+be bit-identical across the three (docs/model.md §8), which the table reports too.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The closed-loop benchmark (``hcce bench``, DESIGN §9): the stage-2 model driving the robot
+"""The closed-loop benchmark (``hcce bench``, docs/model.md §9): the stage-2 model driving the robot
 through whole lifetimes with plasticity and the measure reductions on, as an evaluation runs.
 
 Measured side by side in one process: rollout throughput at several batch sizes on the

@@ -1,4 +1,4 @@
-"""Benchmark of the robot world (DESIGN §2, §9): world robot-steps/s, batched vs. one by one.
+"""Benchmark of the robot world (docs/model.md §2, §9): world robot-steps/s, batched vs. one by one.
 
 Measures, in one run and side by side:
 

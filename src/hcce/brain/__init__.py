@@ -1,1 +1,1 @@
-"""The composite model: closed loop of brain and world, and the measures (DESIGN §5)."""
+"""The composite model: closed loop of brain and world, and the measures (docs/model.md §5)."""

@@ -1,7 +1,7 @@
 """Brain backends: the pure-JAX network step or the native C++ kernel, behind one interface.
 
-Both implement DESIGN §3 and agree with ``hcce.neural.reference`` to a tolerance (not bit for
-bit, DESIGN §8): a run records which one it used. ``auto`` picks the native kernel on CPU
+Both implement docs/model.md §3 and agree with ``hcce.neural.reference`` to a tolerance (not bit for
+bit, docs/model.md §8): a run records which one it used. ``auto`` picks the native kernel on CPU
 where it could be built, the JAX step on GPUs and wherever it could not.
 """
 
@@ -50,7 +50,7 @@ NATIVE_OPS = BrainOps(
 
 def read_out(ops: BrainOps, prepared: Any, state: Any, lesion, record: tuple[str, ...]):
     """Wheel speeds ``[B, 2]`` and the recorded agents' E activations, reading the brain
-    state once: the motor agent's outputs are 0 where it is silenced (DESIGN §6)."""
+    state once: the motor agent's outputs are 0 where it is silenced (docs/model.md §6)."""
     spec = prepared.spec
     acts = ops.excitatory_many(prepared, state, tuple(dict.fromkeys((spec.motor, *record))))
     action = motor_from_motor_agent(spec, acts[spec.motor], lesion)

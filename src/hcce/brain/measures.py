@@ -1,4 +1,4 @@
-"""The measures of a closed-loop lifetime (DESIGN §5), reduced on the fly: eq. (3)–(6), progress.
+"""The measures of a closed-loop lifetime (model.md §5), reduced on the fly: eq. (3)–(6), progress.
 
 One accumulator per assembly, updated once per step inside the rollout's ``lax.scan`` (``vmap``
 it over assemblies), so memory is fixed whatever the number of steps: per measured agent two

@@ -1,6 +1,6 @@
-"""Plain NumPy oracle of the measures (DESIGN §5): eq. (3)–(6) and progress from a full trace.
+"""Plain NumPy oracle of the measures (model.md §5): eq. (3)–(6) and progress from a full trace.
 
-Written straight from DESIGN §5 with obvious loops and float64, with no accumulator: it lists
+Written straight from docs/model.md §5 with obvious loops and float64, with no accumulator: it lists
 the steps of each state, then averages. :mod:`hcce.brain.measures` (the on-the-fly path) must
 match it. ``trace`` maps the world's ``info`` keys to arrays [steps]; ``activations`` maps an
 agent to its excitatory activations [steps, N], row t paired with step t (see the timing note

@@ -1,6 +1,6 @@
 """Model files (TOML): which agents exist, their grids, sensor arrays, links, the motor agent.
 
-DESIGN §1, §3, §7. A model is data; it becomes a :class:`hcce.neural.NetworkSpec`::
+docs/model.md §1, §3, §7. A model is data; it becomes a :class:`hcce.neural.NetworkSpec`::
 
     format_version = 1
     motor = "SC"

@@ -1,5 +1,5 @@
 """The closed loop: B assemblies' brains driving B robots through whole lifetimes, one jitted
-``lax.scan`` of 2·T·M steps (DESIGN §3–§5, §10).
+``lax.scan`` of 2·T·M steps (docs/model.md §3–§5, §10).
 
 Per step t: the brain reads the observation of step t and takes one network step; the motor
 agent's new excitatory activations give the wheel speeds; the world applies them and returns
@@ -81,7 +81,7 @@ class RolloutConfig:
 
 # On a CPU a step's working set (the kernel's packed slots, about 40 KB an assembly for the
 # stage-2 model) should stay in a core's L2 from one step to the next: measured on one pinned
-# core of the AVX-512 Xeon (docs/performance.md, session 7), a closed-loop assembly-step took
+# core of the AVX-512 Xeon (docs/performance.md, 2026-12-17, 0efba3d), an assembly-step took
 # 4.5 / 4.2 / 4.4 / 5.1 / 5.7 / 5.6 us at 8 / 16 / 24 / 32 / 64 / 128 assemblies per scan.
 # A multiple of the kernel's vector width, so its groups (and group-path choices) are unchanged.
 NATIVE_SUB_BATCH = 16

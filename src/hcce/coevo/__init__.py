@@ -1,4 +1,4 @@
-"""Hierarchical cooperative coevolution, generic (DESIGN §6): a genome is an array, an
+"""Hierarchical cooperative coevolution, generic (docs/model.md §6): a genome is an array, an
 evaluation is a function the engine is handed. Nothing here knows brains or robots.
 
 Declare the hierarchy as data, build an engine, run epochs::
@@ -24,7 +24,7 @@ Declare the hierarchy as data, build an engine, run epochs::
   ``[K, d]`` in ``[0, 1]``; row ``k`` of every entry together is assembly ``k``. The ``K``
   assemblies of an epoch are distinct (de-duplicated by the PS IDs), in a canonical order.
 * ``key``: a JAX PRNG key, the epoch's evaluation key, the same for every assembly of the
-  epoch (common random numbers, DESIGN §2). The evaluator derives task -> lifetime -> pair
+  epoch (common random numbers, docs/model.md §2). The evaluator derives task -> lifetime -> pair
   -> step keys below it (``jax.random.fold_in``), never from an assembly's content.
 * ``measures``: ``{task: {measure: array [K]}}`` of floats; the fitness expressions of the
   species read them by name (``"E_tr * sqrt(E_wm)"`` for task ``"t1"``).

@@ -1,4 +1,4 @@
-"""Assemblies of one epoch (DESIGN §6): resolution, coverage, de-duplication.
+"""Assemblies of one epoch (docs/model.md §6): resolution, coverage, de-duplication.
 
 An assembly row holds one ID per species (``[S]``, preorder) and a **credited root**: the
 species whose subtree the row is a membership for. Every top-CG individual resolves, level by

@@ -1,7 +1,7 @@
-"""Benchmarks of the engine (DESIGN §2: benchmarks are code; issue 4, "Speed" and "Compare").
+"""Benchmarks of the engine (docs/model.md §2: benchmarks are code): paper-scale speed, DEAP.
 
 * :func:`bookkeeping` -- one epoch of the engine's own work at paper scale (9 PS species of
-  200, three CGs of 300, a top CG of 400; DESIGN §7) with a trivial evaluator: assembly
+  200, three CGs of 300, a top CG of 400; docs/model.md §7) with a trivial evaluator: assembly
   resolution, coverage, de-duplication, fitness assignment, every evolutionary step. The
   evaluator's own time is measured and subtracted. Target: under 0.5 s on 2 cores.
 * :func:`compare_with_deap` -- hcce against DEAP's cooperative coevolution (Potter & De
@@ -25,7 +25,7 @@ from .toys import separable_evaluator, separable_targets, trivial_evaluator
 
 
 def paper_scale_species(scale: float = 1.0, genome_length: int = 36) -> list[SpeciesSpec]:
-    """top{CG1{P0..P2}, CG2{P3..P5}, CG3{P6..P8}} at DESIGN §7's sizes times ``scale``."""
+    """top{CG1{P0..P2}, CG2{P3..P5}, CG3{P6..P8}} at docs/model.md §7's sizes times ``scale``."""
 
     def n(x: int) -> int:
         return max(2, round(x * scale))

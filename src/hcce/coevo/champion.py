@@ -1,4 +1,4 @@
-"""Champion selection (DESIGN §6): not one lucky draw.
+"""Champion selection (docs/model.md §6): not one lucky draw.
 
 The candidates are the distinct assemblies of the best-ranked top-CG individuals of the last
 evaluated epoch (ranked by their fitness, then secondary score, then ID; the first

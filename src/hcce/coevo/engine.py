@@ -1,4 +1,4 @@
-"""The epoch loop of HCCE (DESIGN §6): vary, assemble, evaluate, assign fitness, log.
+"""The epoch loop of HCCE (docs/model.md §6): vary, assemble, evaluate, assign fitness, log.
 
 One epoch ``e`` (``state.epoch == e`` before it):
 
@@ -121,7 +121,7 @@ def evaluate_batch(
 
 
 def _diversity(pop: np.ndarray, is_ps: bool) -> float:
-    """DESIGN §6: mean over genes of the population's std (PS) / of distinct IDs (CG)."""
+    """docs/model.md §6: mean over genes of the population's std (PS) / of distinct IDs (CG)."""
     if is_ps:
         return float(np.mean(np.std(pop, axis=0)))
     s = np.sort(pop, axis=0)

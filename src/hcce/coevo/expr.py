@@ -1,4 +1,4 @@
-"""Fitness expressions (DESIGN §6): ``f^k_{s,t}`` computed from one assembly's measures.
+"""Fitness expressions (docs/model.md §6): ``f^k_{s,t}`` computed from one assembly's measures.
 
 Two forms, both referred to by a plain string so an experiment file (and a checkpoint) can
 hold them as data:

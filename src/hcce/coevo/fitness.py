@@ -1,4 +1,4 @@
-"""Fitness assignment, eq. (1)-(2) of the paper (DESIGN §6), and the ranking it induces.
+"""Fitness assignment, eq. (1)-(2) of the paper (docs/model.md §6), and the ranking it induces.
 
 For species s, task t and a membership k (an assembly row crediting the individual):
 ``f^k_{s,t}`` = the species' expression for task t on that assembly's measures; then

@@ -1,4 +1,4 @@
-"""The species hierarchy, validated and compiled to index arrays (DESIGN §6).
+"""The species hierarchy, validated and compiled to index arrays (docs/model.md §6).
 
 Species are held in **preorder from the top CG** (a CG before its members, members in their
 declared order); every per-species array of the engine uses that order. The structure is a

@@ -1,4 +1,4 @@
-"""The engine's key-derivation tree (DESIGN §2, §10). Changing it breaks shipped runs.
+"""The engine's key-derivation tree (docs/model.md §2, §10). Changing it breaks shipped runs.
 
 ::
 

@@ -1,4 +1,4 @@
-"""The evolutionary step of one species (DESIGN §6), with preserved IDs.
+"""The evolutionary step of one species (docs/model.md §6), with preserved IDs.
 
 The best ``1 - replace_fraction`` of the population (by fitness, ties by the secondary score,
 then the lower ID) survive unchanged in their slots: the elite. Each freed slot -- taken in

@@ -1,4 +1,4 @@
-"""The species hierarchy declared as data (DESIGN §6): species specs, operators, engine config.
+"""The species hierarchy declared as data (model.md §6): species specs, operators, engine config.
 
 A hierarchy is a sequence of :class:`SpeciesSpec`: PS species (real genomes in ``[0,1]^d``)
 and CG species (one ID per member species). Local checks (sizes, kinds, seed shapes) happen
@@ -22,7 +22,7 @@ Coverage = Literal["best", "random", "none"]
 
 @dataclass(frozen=True)
 class Operators:
-    """The evolutionary step of one species (DESIGN §6 defaults).
+    """The evolutionary step of one species (docs/model.md §6 defaults).
 
     ``mutation_prob`` is the per-gene probability of Gaussian mutation (PS, sigma
     ``mutation_sigma``, clipped to [0,1]) or of a reset to a random valid ID (CG).
@@ -222,10 +222,10 @@ def cg(name: str, size: int | None, members: Sequence[str], **kwargs: object) ->
 class EngineConfig:
     """Engine-wide settings.
 
-    * ``coverage``: how unused individuals of evolving species are evaluated (DESIGN §6).
+    * ``coverage``: how unused individuals of evolving species are evaluated (docs/model.md §6).
     * ``chunk_size``: if set, ``evaluate`` is called on chunks of exactly this many
       assemblies (the last one padded by repeating its last assembly).
-    * ``champion_candidates``/``champion_lifetimes``: champion re-evaluation (DESIGN §6).
+    * ``champion_candidates``/``champion_lifetimes``: champion re-evaluation (docs/model.md §6).
     * ``measures``: optional task -> measure names; if given, expressions are checked
       against it when the engine is built.
     """

@@ -1,4 +1,4 @@
-"""The ecosystem state (DESIGN §6, §8): data only, so the run store can checkpoint it.
+"""The ecosystem state (docs/model.md §6, §8): data only, so the run store can checkpoint it.
 
 :class:`EcoState` holds every population (PS: float64 ``[N, d]``; CG: int64 ``[N, m]``), the
 fitness and secondary scores of the last evaluation, the last epoch's best assembly and the
@@ -55,7 +55,7 @@ class EcoState:
 
 
 def seed_cg_genes(h: Hierarchy, s: int, seed: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A CG seed mapped onto the CG's current members (DESIGN §6): genes of members the
+    """A CG seed mapped onto the CG's current members (docs/model.md §6): genes of members the
     seed knew are copied by species name, new members' genes drawn at random. A gene into
     a population of one (e.g. a frozen champion) can only be 0 and becomes 0."""
     spec = h.specs[s]

@@ -1,11 +1,11 @@
 """An experiment's species hierarchy for the coevo engine, with frozen and seeded species
-resolved from earlier runs (DESIGN §6–§7).
+resolved from earlier runs (docs/model.md §6–§7).
 
 A CG frozen or seeded from a run takes its whole subtree along: ``frozen = "one"`` makes the
 CG and everything under it populations of one holding that run's champion (never varied);
 ``seed = { run = ... }`` starts the CG and its subtree from that run's final populations,
 then they evolve. A species may override what it inherits by declaring its own source.
-Secondary scores ``"auto"`` follow DESIGN §5: the fitness expression with every measure
+Secondary scores ``"auto"`` follow docs/model.md §5: the fitness expression with every measure
 floored at 1e-3, then progress.
 """
 

@@ -1,4 +1,4 @@
-"""Issue 7's acceptance numbers for a champion (DESIGN §5, §7; docs/criteria.md), as plain dicts.
+"""The acceptance numbers for a champion (model.md §5, §7; docs/criteria.md), as plain dicts.
 
 - stage 1 (an inborn SS or OS strategy): fraction of pairs correct over fresh lifetimes, and its
   E_wm (eq. 4) against random assemblies of the same model;
@@ -111,7 +111,7 @@ def win_stay_lose_shift(
     pair_choice: np.ndarray, pair_rewarded: np.ndarray, pair_cue_side: np.ndarray
 ) -> dict:
     """Win-stay / lose-shift per cue: each pair against the previous trial's pair with the same
-    cue (the association cue -> arm, the one DESIGN §7's 56% remark is about).
+    cue (the association cue -> arm, the one docs/model.md §7's 56% remark is about).
 
     A *win* is a previous pair that ended in the rewarded arm, a *loss* one that ended in the
     other arm; *stay* = the same arm again, *shift* = the other arm. Transitions where either
@@ -421,7 +421,7 @@ def criteria(
     thresholds: Thresholds = Thresholds(),
     random_assemblies: int | None = None,
 ) -> dict:
-    """Every number of issue 7 for one champion, as one JSON-able dict (docs/criteria.md).
+    """Every criterion and control number of a champion, one JSON-able dict (docs/criteria.md).
 
     ``stage``: 1, 2 or ``auto`` (:func:`detect_stage`). ``control``: a stage-1 champion whose
     inborn-answer control is added (stage 1 defaults to the champion itself).

@@ -1,4 +1,4 @@
-"""``hcce demo``: the three stages at demo size, each seeding the next (DESIGN §7), then a
+"""``hcce demo``: the three stages at demo size, each seeding the next (docs/model.md §7), then a
 replay figure of the redesigned champion. A stage whose run is already finished in the
 output folder is reused, an unfinished one resumed: nothing finished is ever overwritten."""
 

@@ -3,7 +3,7 @@
 ``evaluate(batch, key)`` decodes the assemblies' genomes into one batched network, puts every
 (task, lifetime) on the batch axis next to the assemblies, runs all lifetimes in one jitted
 closed-loop call (``hcce.brain.rollout``) and reduces eq. (3)–(6) on the fly. Keys below the
-coevo engine's epoch key (DESIGN §2, fixed: shipped champions depend on it):
+coevo engine's epoch key (docs/model.md §2, fixed: shipped champions depend on it):
 
     task key      = fold_in(epoch_key, task index)       (tasks in file order)
     lifetime key  = fold_in(task key, lifetime index)

@@ -1,5 +1,5 @@
 """Replaying a champion on fresh lifetimes: per-trial correctness, measures, the raw per-step
-record, for the CLI's ``hcce replay`` and for figures (DESIGN §5, §7; the paper's Figs. 5–6).
+record, for the CLI's ``hcce replay`` and for figures (docs/model.md §5, §7; the paper's Figs. 5–6).
 
 Replay keys come from their own stream, never used by an epoch or by champion selection:
 ``lifetime key = fold_in(fold_in(key(seed), REPLAY_STREAM), lifetime)``.

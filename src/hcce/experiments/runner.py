@@ -1,5 +1,5 @@
 """Running an experiment end to end: sources, engine, evaluator, run directory, epochs with
-checkpoints and metrics, champion by re-evaluation (DESIGN §6–§8).
+checkpoints and metrics, champion by re-evaluation (docs/model.md §6–§8).
 
 Source runs named in an experiment (``seed = { run = "motor" }``, ``from = "wm-ss"``) are run
 directories: given explicitly (``sources={"motor": PATH}``), else the sibling directory of that

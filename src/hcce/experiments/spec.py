@@ -1,5 +1,5 @@
 """Experiment files (TOML): model, world, tasks, species hierarchy, fitness, operators, epochs,
-and, for a redesign, which species are frozen or seeded from which earlier run (DESIGN §7)::
+and, for a redesign, which species are frozen or seeded from which earlier run (docs/model.md §7)::
 
     format_version = 1
     name = "motor"
@@ -18,7 +18,7 @@ and, for a redesign, which species are frozen or seeded from which earlier run (
     members = ["PPC", "distance->PPC", "light->PPC"]
     size = 30
     fitness = { any = "E_tr" } # task -> expression (coevo's safe language)
-    secondary = "auto"         # DESIGN §5: floored fitness, then progress
+    secondary = "auto"         # docs/model.md §5: floored fitness, then progress
     seed = { run = "motor" }   # initial population from that run (subtree included)
     frozen = "one"             # with from = "wm-ss": that run's champion, never varied
 

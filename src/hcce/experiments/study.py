@@ -242,6 +242,7 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
             stage.experiment, out, seed=seed, epochs=stage.epochs, resume=resume,
             sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
             keep=store.KeepPolicy(last=1), notify=say,
+            allow_other_build=True,  # a study goes on on another machine, recorded in run.json
             command=f"hcce study run {study.source} (seed {seed}, stage {stage.name})",
         )  # fmt: skip
     run = store.RunDir.open(out)

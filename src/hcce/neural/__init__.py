@@ -1,4 +1,4 @@
-"""The neural model (DESIGN §3): cortical agents, link agents, plasticity rules, network step.
+"""The neural model (model.md §3): cortical agents, link agents, plasticity rules, network step.
 
 Typical use::
 

@@ -1,7 +1,7 @@
-"""Constants of the neural model (DESIGN §3.3–§3.5), all in one frozen config.
+"""Constants of the neural model (docs/model.md §3.3–§3.5), all in one frozen config.
 
-The defaults are DESIGN's; a model file may override any of them. The config is hashable, so
-it can sit in the static part of a jitted function's arguments.
+The defaults are those of docs/model.md §3; a model file may override any of them. The
+config is hashable, so it can sit in the static part of a jitted function's arguments.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class NeuralConfig:
     beta_range: tuple[float, float] = (1.0, 10.0)
     theta_range: tuple[float, float] = (0.0, 1.0)
     terminal_range: tuple[float, float] = (-0.25, 1.25)
-    v_max: float = 0.144  # m/s, the Khepera's top wheel speed (DESIGN §4)
+    v_max: float = 0.144  # m/s, the Khepera's top wheel speed (docs/model.md §4)
     readout: str = "push_pull"
 
     def __post_init__(self) -> None:

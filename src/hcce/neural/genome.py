@@ -1,4 +1,4 @@
-"""Decoding of cortical and link agent genomes (DESIGN §3.3, §3.4).
+"""Decoding of cortical and link agent genomes (docs/model.md §3.3, §3.4).
 
 Cortical genome, 36 genes in [0, 1], in this order (set order ``SYNAPSE_SETS``):
   genes[0:6]    radius of each synapse set, ``r in [0, radius_max]``;

@@ -1,4 +1,4 @@
-"""Cortical plane geometry (DESIGN §3.1): neuron grids and circular synaptic neighbourhoods.
+"""Cortical plane geometry (docs/model.md §3.1): neuron grids and circular synaptic neighbourhoods.
 
 Neurons sit at cell centres of a (columns, rows) grid on the unit square; index ``row *
 columns + column``. Target ``n`` receives from source ``j`` of a set with radius ``r`` iff

@@ -1,4 +1,4 @@
-"""The batched, synchronous network step with plasticity (DESIGN §3.1, §3.2, §3.5).
+"""The batched, synchronous network step with plasticity (docs/model.md §3.1, §3.2, §3.5).
 
 For target ``n`` of population P:
     h_n      = sum_s sum_j C_s[n, j] w_nj x_j            (C folds sign, gain, mask, link mean)

@@ -1,6 +1,6 @@
 """Batched network parameters: genomes of B assemblies -> one pytree with a leading B axis.
 
-DESIGN §3.1, §3.6, §10. Every assembly of a model has the same shapes (grids are fixed, radii
+docs/model.md §3.1, §3.6, §10. Every assembly of a model has the same shapes (grids are fixed, radii
 only change masks), so a batch is one pytree. For each agent and each of the six synapse sets
 the mask, gain, sign and the per-link mean are folded into one constant matrix
 
@@ -142,7 +142,7 @@ jax.tree_util.register_dataclass(
 
 
 def decode_network(spec: NetworkSpec, genomes: Mapping[str, np.ndarray]) -> dict[str, DecodedAgent]:
-    """Every agent's genome and the genomes of the links onto it, decoded (DESIGN §3.3–§3.4)."""
+    """Every agent's genome and the genomes of the links onto it, decoded (model.md §3.3–§3.4)."""
     check_genome_names(spec, genomes)
     batch_size(genomes)
     decoded = {}

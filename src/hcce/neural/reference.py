@@ -1,6 +1,6 @@
 """Plain NumPy/float64 reference of the neural model, one assembly, loops over neurons.
 
-Written straight from DESIGN §3 as the oracle for the fast paths (the tests compare against
+Written straight from docs/model.md §3 as the oracle for the fast paths (the tests compare against
 it, and ``hcce bench`` measures against it). It shares nothing with the fast path but the
 spec classes: its own decoding, geometry, rules and step. Slow on purpose; keep it obvious.
 """
@@ -18,7 +18,7 @@ SETS = (("A", "E"), ("E", "E"), ("I", "E"), ("A", "I"), ("E", "I"), ("I", "I"))
 
 
 def rule_dw(rho: int, x: float, y: float, w: float) -> float:
-    """The table of DESIGN §3.2, one rule at a time."""
+    """The table of docs/model.md §3.2, one rule at a time."""
     if rho == 0:
         return 0.0
     if rho == 1:
@@ -46,7 +46,7 @@ def rule_dw(rho: int, x: float, y: float, w: float) -> float:
 
 
 def decode_cortical(genes: np.ndarray, cfg) -> dict:
-    """DESIGN §3.3 for one genome of 36 genes."""
+    """docs/model.md §3.3 for one genome of 36 genes."""
     g = [float(v) for v in genes]
     sets = []
     for s in range(6):
@@ -161,7 +161,7 @@ def outputs_at(net: RefNet, state: dict, sensors, lesion=None) -> dict:
 
 
 def step(net: RefNet, state: dict, sensors, lesion=None) -> dict:
-    """One synchronous step of DESIGN §3.1–§3.2 (sources at t, learning with y at t+1)."""
+    """One synchronous step of docs/model.md §3.1–§3.2 (sources at t, learning with y at t+1)."""
     out = outputs_at(net, state, sensors, lesion)
     new_state = {}
     for ag in net.agents:
@@ -208,7 +208,7 @@ def step(net: RefNet, state: dict, sensors, lesion=None) -> dict:
 
 
 def motor(net: RefNet, state: dict, lesion=None) -> tuple[float, float]:
-    """DESIGN §3.5 readout of the motor agent's E outputs: (left, right) wheel speeds."""
+    """docs/model.md §3.5 readout of the motor agent's E outputs: (left, right) wheel speeds."""
     spec = net.spec
     index = [a.name for a in spec.agents].index(spec.motor)
     ag = net.agents[index]

@@ -1,4 +1,4 @@
-"""The pool of 10 Hebbian-like plasticity rules (DESIGN §3.2).
+"""The pool of 10 Hebbian-like plasticity rules (docs/model.md §3.2).
 
 ``x`` is the presynaptic activation at t, ``y`` the postsynaptic activation at t+1, ``w`` the
 weight; the update is ``w <- clip(w + eta * dw, 0, 1)``. Each rule is a pure function below.

@@ -1,6 +1,6 @@
 """A composite network described as data: agents, sensor arrays, links, the motor agent.
 
-DESIGN §3.1, §3.4, §3.5. A cortical agent has a predefined E grid and I grid on the unit
+docs/model.md §3.1, §3.4, §3.5. A cortical agent has a predefined E grid and I grid on the unit
 square; a sensor array is a source of fixed activations (the sensor readings); a link carries
 the excitatory outputs of its source (agent or sensor array) to a target agent's plane.
 """

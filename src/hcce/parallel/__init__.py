@@ -1,4 +1,4 @@
-"""Evaluation backends (DESIGN §1, §8): where an epoch's assemblies are evaluated.
+"""Evaluation backends (docs/model.md §1, §8): where an epoch's assemblies are evaluated.
 
 The coevo engine sees a plain ``evaluate(batch, key)`` callable; it never knows the backend.
 A backend may also offer ``evaluate.map(chunks, key)``, which the engine uses when present

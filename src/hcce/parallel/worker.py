@@ -2,7 +2,7 @@
 
 This module imports neither JAX nor Ray at module level: Ray imports it in a fresh worker
 process to rebuild the actor class, and the thread limits (``HCCE_THREADS``, ``XLA_FLAGS``)
-must be in the environment before JAX is first imported there (DESIGN §10). The backend
+must be in the environment before JAX is first imported there (docs/model.md §10). The backend
 also sets them through the actor's ``runtime_env``; :class:`EvaluatorWorker` applies them
 again in case the process was started without it.
 

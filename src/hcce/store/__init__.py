@@ -1,7 +1,7 @@
-"""The run store (DESIGN §8): run directories, atomic checkpoints, metrics, champions.
+"""The run store (docs/model.md §8): run directories, atomic checkpoints, metrics, champions.
 
 Generic over what is stored (arrays and JSON), with :mod:`.ecosystem` binding it to the coevo
-engine. Data only (DESIGN §2): ``.npz`` (loaded with ``allow_pickle=False``), JSON, TOML,
+engine. Data only (docs/model.md §2): ``.npz`` (loaded with ``allow_pickle=False``), JSON, TOML,
 SQLite. Every write is atomic (temp file, fsync, rename); every failure is a one-line
 :class:`StoreError` naming the file. See ``docs/store.md``.
 

@@ -1,4 +1,4 @@
-"""Champion files (DESIGN §6, §8): a run's chosen assembly, portable and data only.
+"""Champion files (docs/model.md §6, §8): a run's chosen assembly, portable and data only.
 
 A champion ``NAME`` is two files side by side:
 

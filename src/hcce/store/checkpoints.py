@@ -1,4 +1,4 @@
-"""Atomic, checksummed per-epoch checkpoints in ``<run>/checkpoints/`` (DESIGN §2, §8).
+"""Atomic, checksummed per-epoch checkpoints in ``<run>/checkpoints/`` (docs/model.md §2, §8).
 
 Epoch ``k`` is two files:
 

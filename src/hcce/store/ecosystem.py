@@ -25,7 +25,7 @@ from .champion import save_champion
 from .errors import fail
 from .rundir import RunDir
 
-if TYPE_CHECKING:  # the engine imports JAX; importing the store must not (DESIGN §10)
+if TYPE_CHECKING:  # the engine imports JAX; importing the store must not (docs/model.md §10)
     from .. import coevo
 
 OnEpoch = Callable[["coevo.EcoState", dict], None]

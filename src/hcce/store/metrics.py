@@ -1,4 +1,4 @@
-"""The metrics database ``<run>/metrics.sqlite`` (DESIGN §6, §8): what each epoch logged.
+"""The metrics database ``<run>/metrics.sqlite`` (docs/model.md §6, §8): what each epoch logged.
 
 Tables (one row per key; ``task`` is ``""`` for a statistic over all tasks, e.g. eq. (1)'s
 product fitness):

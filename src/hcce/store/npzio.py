@@ -1,4 +1,4 @@
-"""Arrays to and from ``.npz`` bytes, data only (DESIGN §2): no pickles either way.
+"""Arrays to and from ``.npz`` bytes, data only (docs/model.md §2): no pickles either way.
 
 Written by hand (``zipfile`` + ``numpy.lib.format``) rather than ``np.savez`` so that any
 array name works (``np.savez`` takes names as keyword arguments, so ``"file"`` would clash),

@@ -1,4 +1,4 @@
-"""Where a result came from (DESIGN §8): hcce version, code commit, machine, library versions.
+"""Where a result came from (model.md §8): hcce version, code commit, machine, library versions.
 
 The commit is best effort: ``git rev-parse HEAD`` in the tree that holds *this package's*
 source, accepted only if git tracks the package there (so a wheel installed inside some other

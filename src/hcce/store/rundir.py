@@ -1,4 +1,4 @@
-"""A run directory (DESIGN §8): config, provenance, checkpoints, metrics, champion, summary.
+"""A run directory (docs/model.md §8): config, provenance, checkpoints, metrics, champion, summary.
 
 ::
 

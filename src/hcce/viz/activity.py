@@ -1,4 +1,4 @@
-"""Activation patterns of a replayed champion as heat maps on the agent's E grid (DESIGN §5,
+"""Activation patterns of a replayed champion as heat maps on the agent's E grid (docs/model.md §5,
 the states of eq. (4)–(6)).
 
 :func:`state_patterns` averages an agent's excitatory activations from a replay trace over the

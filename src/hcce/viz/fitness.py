@@ -1,4 +1,4 @@
-"""Fitness per species per epoch and the measures of each epoch's best assembly (DESIGN §6),
+"""Fitness per species per epoch and the measures of each epoch's best assembly (docs/model.md §6),
 read from a run's metrics database (:class:`hcce.store.Metrics`). matplotlib is imported lazily.
 """
 

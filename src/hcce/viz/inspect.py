@@ -1,4 +1,4 @@
-"""``hcce inspect``: the decoded champion as Rich tables (DESIGN §3.3, §3.4, §6).
+"""``hcce inspect``: the decoded champion as Rich tables (docs/model.md §3.3, §3.4, §6).
 
 Per agent the six synapse sets (radius, rule by name, learning rate, gain, initial weight,
 synapse count) and the neuron parameters (alpha, beta, theta of E and I); per link the active

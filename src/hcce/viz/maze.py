@@ -1,6 +1,6 @@
 """Figure of the T-maze with robot paths, cue side and reward side (the paper's Figs. 5–6).
 
-matplotlib is imported inside the function (DESIGN §2) and drawn with the Agg canvas through
+matplotlib is imported inside the function (docs/model.md §2) and drawn with the Agg canvas through
 ``matplotlib.figure.Figure`` (no pyplot, no global state), so it works headless.
 """
 

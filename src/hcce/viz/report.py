@@ -1,4 +1,4 @@
-"""``hcce report``: one self-contained HTML page about a run (DESIGN §1, §5–§7; docs/report.md).
+"""``hcce report``: one self-contained HTML page about a run (model.md §1, §5–§7; docs/report.md).
 
 Sections: the run's facts; the species tree (Fig. 4 of the paper) with sizes, frozen / seeded /
 new and the IDs each level uses of the one below; fitness per species per epoch; the measures

@@ -1,4 +1,4 @@
-"""The species hierarchy drawn as a tree (the paper's Fig. 4; DESIGN §6).
+"""The species hierarchy drawn as a tree (the paper's Fig. 4; docs/model.md §6).
 
 Leaves (PS species) sit left to right in declaration order, each CG centred over its members;
 a node's colour says where it came from (frozen blue, seeded green, new grey) and its label

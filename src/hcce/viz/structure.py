@@ -1,4 +1,4 @@
-"""A champion's structure, agent by agent (the paper's Fig. 1; DESIGN §3.1, §3.3, §3.4).
+"""A champion's structure, agent by agent (the paper's Fig. 1; docs/model.md §3.1, §3.3, §3.4).
 
 :func:`agent_structure` decodes one agent's genome and the genomes of the links onto it with
 :func:`hcce.neural.params.decode_network` (the decoding every evaluation uses): its six synapse

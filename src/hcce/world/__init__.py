@@ -1,4 +1,4 @@
-"""The robot world (DESIGN §4): a two-wheeled robot with 24 sensors in a T-maze, running the
+"""The robot world (docs/model.md §4): a two-wheeled robot with 24 sensors in a T-maze, running the
 delayed-response protocol; it takes wheel speeds and gives sensor readings, reward and events.
 It knows nothing of the neural model or of evolution.
 

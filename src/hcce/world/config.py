@@ -1,7 +1,7 @@
-"""Static configuration of the robot world (DESIGN §4): frozen, hashable dataclasses.
+"""Static configuration of the robot world (docs/model.md §4): frozen, hashable dataclasses.
 
 Every number of the robot, its sensors, the T-maze and the delayed-response protocol lives
-here, with the DESIGN §4 defaults (SI units: metres, seconds, radians unless a name says
+here, with the docs/model.md §4 defaults (SI units: metres, seconds, radians unless a name says
 ``_deg``). Configs are static: they are passed to jitted functions as static arguments, so
 any change recompiles. What varies per robot or per lifetime at run time (the strategy
 schedule) is a traced parameter instead (:mod:`hcce.world.protocol`).
@@ -24,7 +24,7 @@ class WorldConfigError(HcceError):
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """A Khepera-sized differential-drive robot (DESIGN §4)."""
+    """A Khepera-sized differential-drive robot (docs/model.md §4)."""
 
     radius: float = 0.0275  # body radius, m
     wheel_base: float = 0.053  # distance between the wheels, m
@@ -45,7 +45,7 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """8 distance, 8 light and 8 reward sensors around the body (DESIGN §4)."""
+    """8 distance, 8 light and 8 reward sensors around the body (docs/model.md §4)."""
 
     distance_range: float = 0.06  # ray length from the body surface, m
     light_d0: float = 0.1  # distance scale of the light law max(0,cos φ)/(1+(d/d0)^2), m
@@ -64,7 +64,7 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class MazeConfig:
-    """The T-maze of DESIGN §4; the stem's bottom centre is the origin, the stem points up (+y).
+    """The T-maze of model.md §4; the stem's bottom centre is the origin, the stem points up (+y).
 
     The stem spans ``x in [-stem_width/2, stem_width/2]``, ``y in [0, stem_length]``; the
     cross-corridor spans ``x in [-arm_reach, arm_reach]``, ``y in [stem_length, stem_length +
@@ -110,7 +110,7 @@ class MazeConfig:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Robot + sensors + maze + the delayed-response protocol constants (DESIGN §4).
+    """Robot + sensors + maze + the delayed-response protocol constants (docs/model.md §4).
 
     ``pair_steps`` is M (steps of one sample-response pair), ``trials`` is T (two pairs each),
     so a lifetime is ``2*T*M`` steps. ``hold_steps`` holds the robot still from each pair's

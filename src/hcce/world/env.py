@@ -1,4 +1,4 @@
-"""The functional T-maze env, gymnax style (DESIGN §2, §4): ``reset`` and ``step``.
+"""The functional T-maze env, gymnax style (docs/model.md §2, §4): ``reset`` and ``step``.
 
 ``reset(key, params, config) -> (obs, state)`` and
 ``step(key, state, action, params, config) -> (obs, state, reward, done, info)`` are pure
@@ -86,7 +86,7 @@ def _pair_values(state: EnvState, params: P.EnvParams):
 
 
 def observation_noise(key: jax.Array, config: WorldConfig) -> jax.Array:
-    """The sensor noise ``[24]`` an observation drawn with ``key`` adds (DESIGN §4)."""
+    """The sensor noise ``[24]`` an observation drawn with ``key`` adds (docs/model.md §4)."""
     # The noise passes a fusion fence (sensors.fusion_fence): without it XLA:CPU fused the
     # draw into every robot.
     return fusion_fence(config.sensors.noise_sigma * jax.random.normal(key, (N_OBS,)))

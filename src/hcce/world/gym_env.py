@@ -1,4 +1,4 @@
-"""The Gymnasium env ``hcce/TMaze-v0`` on top of the functional env (DESIGN §4).
+"""The Gymnasium env ``hcce/TMaze-v0`` on top of the functional env (docs/model.md §4).
 
 Gymnasium is an optional dependency (the ``gym`` extra) and is imported lazily: the class is
 built by :func:`make_tmaze_env_class` on first use, and ``hcce.world.gym_env:TMazeEnv`` (the

@@ -1,4 +1,4 @@
-"""The T-maze arena as data (DESIGN §4), built from :class:`~hcce.world.config.MazeConfig`.
+"""The T-maze arena as data (docs/model.md §4), built from :class:`~hcce.world.config.MazeConfig`.
 
 Everything the simulator needs about the arena is an array: wall segments, end-zone
 rectangles, reward-source points, lamp points. A longer stem or a wider corridor is a config
@@ -56,7 +56,7 @@ def build_maze(config: MazeConfig) -> MazeGeometry:
     zone_x = reach - config.end_zone_length
     end_zones = np.array([[-reach, top, -zone_x, far], [zone_x, top, reach, far]], np.float32)
     centre_x = reach - config.end_zone_length / 2
-    # On the far wall above the end-zone centre: off the arm's axis (DESIGN §4).
+    # On the far wall above the end-zone centre: off the arm's axis (docs/model.md §4).
     reward_sources = np.array([[-centre_x, far], [centre_x, far]], np.float32)
     lamps = np.array([[-half, config.lamp_height], [half, config.lamp_height]], np.float32)
     return MazeGeometry(

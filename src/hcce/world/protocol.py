@@ -1,4 +1,4 @@
-"""The delayed-response protocol (DESIGN §4, §5): phases, strategies, cue orders, progress.
+"""The delayed-response protocol (docs/model.md §4, §5): phases, strategies, cue orders, progress.
 
 A lifetime is ``T`` trials of two sample-response pairs (``2·T`` pairs of ``M`` steps). Each
 trial has one pair per cue side, in an order drawn from the lifetime key. The strategy is a
@@ -26,7 +26,7 @@ import numpy as np
 from hcce.world.config import WorldConfig, WorldConfigError
 from hcce.world.maze import LEFT, RIGHT
 
-# Phases of a pair (DESIGN §4).
+# Phases of a pair (docs/model.md §4).
 SAMPLE, DELAY, RESPONSE, REWARD, PARKED = 0, 1, 2, 3, 4
 PHASE_NAMES = ("sample", "delay", "response", "reward", "parked")
 # Strategies (per pair, traced).
@@ -132,7 +132,7 @@ def start_poses(lifetime_key: jax.Array, config: WorldConfig) -> jax.Array:
 
 
 def progress(pos: jax.Array, y_start: jax.Array, junction_y: float, cross_y: float, zone_x: float):
-    """Path progress in [0, 1] of a centre at ``pos`` (DESIGN §5, ours).
+    """Path progress in [0, 1] of a centre at ``pos`` (docs/model.md §5, ours).
 
     The path runs from this pair's start height up the stem's axis to the junction centre, then
     along either arm's axis to its end zone; progress is the stem part plus, once in the

@@ -1,4 +1,4 @@
-"""Plain NumPy (float64) reference of the world step (DESIGN §2 "tests against oracles", §4).
+"""Plain NumPy (float64) reference of the world step (docs/model.md §2 "tests against oracles", §4).
 
 Written for reading, not speed: loops over sensors and walls, the textbook arc formula with a
 branch for straight motion, the protocol as ``if`` statements. The JAX env must match it;

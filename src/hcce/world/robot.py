@@ -1,4 +1,4 @@
-"""Robot body (DESIGN §4): exact differential-drive kinematics and wall collision, in JAX.
+"""Robot body (docs/model.md §4): exact differential-drive kinematics and wall collision, in JAX.
 
 Kinematics: with wheel speeds ``v_l, v_r`` held for ``dt``, the body moves along an arc of
 speed ``v = (v_l + v_r)/2`` and turn rate ``ω = (v_r − v_l)/wheel_base``. The exact endpoint
@@ -91,7 +91,7 @@ def move(
     """One step with collision: (position, heading, bumped).
 
     ``action`` must already be clean (:func:`clean_action`). A move that would overlap a wall
-    keeps the new heading and the old position (DESIGN §4).
+    keeps the new heading and the old position (docs/model.md §4).
     """
     new_pos, new_heading = arc_move(pos, heading, action, robot)
     bumped = overlaps(new_pos, walls, robot)

@@ -1,4 +1,4 @@
-"""The robot's 24 sensors (DESIGN §4): 8 distance, 8 light, 8 reward, in JAX.
+"""The robot's 24 sensors (docs/model.md §4): 8 distance, 8 light, 8 reward, in JAX.
 
 Sensor ``i`` (of each kind) sits on the body surface at angle ``SENSOR_ANGLES[i] = i·45°``
 counter-clockwise from the heading: 0 front, 1 front-left, 2 left, 3 back-left, 4 back,

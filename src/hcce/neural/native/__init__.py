@@ -1,4 +1,4 @@
-"""The native CPU brain step: a C++ XLA FFI kernel, compiled on first use (DESIGN §9–§10).
+"""The native CPU brain step: a C++ XLA FFI kernel, compiled on first use (docs/model.md §9–§10).
 
 ``load()`` compiles ``brain_step.cc`` with the machine's g++ against the XLA FFI headers that
 ship in jaxlib, for one named ISA level (a :class:`Build`), caches the shared library, and

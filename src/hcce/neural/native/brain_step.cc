@@ -1,4 +1,4 @@
-// hcce native CPU kernel: one synchronous network step with plasticity (DESIGN §3.1-§3.2) for
+// hcce native CPU kernel: one synchronous network step with plasticity (docs/model.md §3.1-§3.2) for
 // B assemblies, one group of V assemblies at a time per thread, each target row's *live*
 // synapses only.
 //
@@ -187,8 +187,8 @@ struct Kernel {
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
   // The presynaptic values of one vector slot. Where the build targets AVX-512 (newer cores)
   // the hardware gather: measured 7% faster on the kernel than scalar loads on an AVX-512 Xeon
-  // (docs/performance.md, session 7). Elsewhere the indices are read as scalars: on Zen 1 the
-  // gather instruction was slower (session 2), and a vector of indices costs an extract per
+  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere the indices are read as scalars: on Zen 1 the
+  // gather instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs an extract per
   // lane. Same values either way.
   static inline vf gather(const float* base, const int16_t* idx) {
 #if defined(__AVX512F__)
@@ -339,7 +339,7 @@ struct Kernel {
   // passes over the tiles: drives, activations, plasticity. A tile's activation is a long
   // dependent chain (the sigmoid's exp and division) that its own plasticity waits for; done
   // tile after tile the chains overlap one another instead of stalling each tile's update
-  // (measured: docs/performance.md, session 8). The same operations on the same values.
+  // (measured: docs/performance.md, 2026-12-17, 8df3bec). The same operations on the same values.
   static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs,
                           ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
     float* pre = s.pre.data();

@@ -226,7 +226,7 @@ def _agent_orders(nparams: NativeParams):
 # A group of V assemblies takes the group path for an agent when its union of live synapses
 # needs fewer vector slots than the tile path's, weighted by what a group slot costs against a
 # tile slot: measured the same, ~33 cycles each with their per-row and per-tile work
-# (docs/performance.md, session 5), so 1.
+# (docs/performance.md, 2026-12-14, 84e54ef), so 1.
 GROUP_SLOT_COST = 1.0
 
 
