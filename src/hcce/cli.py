@@ -90,7 +90,8 @@ def _sources(items: list[str]) -> dict[str, str]:
 @app.command("list")
 @friendly
 def list_shipped() -> None:
-    """List the shipped experiments and champions, one line each, with where each comes from."""
+    """List the shipped experiments, champions and studies, one line each, with where each
+    comes from."""
     from hcce import store
     from hcce.experiments import compose
 
@@ -113,6 +114,16 @@ def list_shipped() -> None:
         table.add_row(name, made)
     for alias, target in sorted(store.ALIASES.items()):
         table.add_row(alias, f"an older name of {target}")
+    console.print(table)
+    from hcce.experiments.study import load_study, shipped_studies
+
+    table = Table(title="shipped studies (hcce study run NAME)", box=None, show_header=True)
+    for column in ("name", "stages", "seeds"):
+        table.add_column(column, overflow="fold")
+    for name in shipped_studies():
+        spec = load_study(name)
+        chain = " -> ".join(s.experiment for s in spec.stages)
+        table.add_row(name, chain, str(len(spec.seeds)))
     console.print(table)
 
 

@@ -91,7 +91,7 @@ def test_unknown_keys_are_named_where_they_were_written(tmp_path: Path) -> None:
     over = _files(tmp_path, 'extends = "base.toml"\nepochs = -1\n')
     with pytest.raises(ExperimentError, match=r"over\.toml:2: epochs must be an integer >= 0"):
         resolve_experiment(over)
-    with pytest.raises(ExperimentError, match=r"--set:1: epochs must be"):
+    with pytest.raises(ExperimentError, match=r"set:1: epochs must be"):
         resolve_experiment(tmp_path / "base.toml", ["epochs=-2"])
 
 
@@ -180,6 +180,7 @@ def test_hcce_list_names_every_shipped_thing() -> None:
     for name in store.shipped_champions():
         assert any(ln.split()[:1] == [name] and "hcce run" in ln for ln in lines), name
     assert any("redesign" in ln and "older name of redesign-pm-t12" in ln for ln in lines)
+    assert any(ln.split()[:1] == ["paper-chain"] and "motor -> wm-ss" in ln for ln in lines)
 
 
 def test_shipped_names_are_never_silently_shadowed(tmp_path: Path, monkeypatch) -> None:

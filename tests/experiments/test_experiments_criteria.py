@@ -233,7 +233,7 @@ def test_criteria_wiring_with_simulated_agents(monkeypatch) -> None:
         cr.criteria(two, "1")
     with pytest.raises(ValueError, match="no reward agent"):
         cr.criteria(one, "2")
-    with pytest.raises(ValueError, match="--control"):
+    with pytest.raises(ValueError, match="control"):
         cr.criteria(two, control=two)
 
 
@@ -320,7 +320,7 @@ def test_random_assemblies_differ(champions) -> None:
         (["criteria", "no-such-champion"], "no champion file"),
         (["criteria", "T1", "--stage", "2"], "no reward agent"),
         (["criteria", "T2", "--stage", "1"], "not a stage-1 champion"),
-        (["criteria", "T2", "--control", "T2"], "--control"),
+        (["criteria", "T2", "--control", "T2"], "control"),
         (["criteria", "T1", "--stage", "3"], "choose 1, 2 or auto"),
         (["replay", "T2", "--task", "os:2,ss:3"], "one entry per pair"),
         (["replay", "T2", "--task", "os:two"], "STRATEGY:PAIRS"),

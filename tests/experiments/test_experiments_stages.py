@@ -56,7 +56,7 @@ def test_champion_replays_with_and_without_lesion(stages: Path) -> None:
     silenced = rp.replay(champ, "os", lifetimes=3, lesion=("SC",), backend="jax", trace=True)
     pos = silenced.trace["pos"]
     assert np.array_equal(pos[:40], np.broadcast_to(pos[:1], pos[:40].shape))  # never moves
-    with pytest.raises(ValueError, match="--lesion 'VTA': no such agent"):
+    with pytest.raises(ValueError, match="lesion 'VTA': no such agent"):
         rp.replay(champ, "os", lifetimes=1, lesion=("VTA",))
 
 

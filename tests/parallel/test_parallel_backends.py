@@ -63,7 +63,7 @@ def test_unknown_backend_and_ray_options_without_ray(experiment) -> None:
     exp = resolve_experiment(experiment)
     with pytest.raises(parallel.BackendError, match="unknown evaluation backend 'spark'"):
         parallel.make_backend("spark", exp, "jax")
-    with pytest.raises(parallel.BackendError, match="need --backend ray"):
+    with pytest.raises(parallel.BackendError, match="need the ray backend"):
         parallel.make_backend("local", exp, "jax", workers=2)
 
 

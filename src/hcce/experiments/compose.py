@@ -40,7 +40,7 @@ MAX_DEPTH = 16
 
 @dataclass(frozen=True)
 class Layer:
-    source: str  # a file, a shipped name (shipped:NAME) or "--set"
+    source: str  # a file, a shipped name (shipped:NAME) or "set" (an override)
     text: str
     data: dict
 
@@ -57,7 +57,7 @@ class Resolved:
     @property
     def chain(self) -> list[str]:
         """Where each layer came from, base first (``--set`` layers left out)."""
-        return [layer.source for layer in self.layers if layer.source != "--set"]
+        return [layer.source for layer in self.layers if layer.source != "set"]
 
     @property
     def origin(self) -> tuple[tuple[str, str], ...]:
@@ -171,7 +171,7 @@ def merge(base: Mapping, over: Mapping, replace: Sequence[str] = (), at: str = "
 def _set_layer(item: str) -> Layer:
     key, sep, raw = item.partition("=")
     if not sep or not key.strip():
-        raise ExperimentError(f"--set {item!r}: expected KEY=VALUE, e.g. world.trials=12")
+        raise ExperimentError(f"override {item!r}: expected KEY=VALUE, e.g. world.trials=12")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -182,7 +182,7 @@ def _set_layer(item: str) -> Layer:
     for part in parts[:-1]:
         node = node.setdefault(part, {})
     node[parts[-1]] = value
-    return Layer("--set", f"{key.strip()} = {raw}", data)
+    return Layer("set", f"{key.strip()} = {raw}", data)
 
 
 def layers_of(name: str, relative_to: Path | None = None) -> list[Layer]:

@@ -268,7 +268,7 @@ def parse_task(spec: str) -> str | list[str]:
         name, sep, count = part.strip().partition(":")
         if not sep or name.lower() not in STRATEGIES or not count.isdigit() or int(count) < 1:
             raise ExperimentError(
-                f"--task {spec!r}: expected a strategy (ss, os, any) or STRATEGY:PAIRS,... "
+                f"task {spec!r}: expected a strategy (ss, os, any) or STRATEGY:PAIRS,... "
                 "such as os:6,ss:6"
             )
         out += [name.lower()] * int(count)
@@ -287,7 +287,7 @@ def reversal_spec(first: int, second: int, trials: int) -> str:
 def check_seed(seed: int, name: str) -> int:
     """The replay seed of one check: distinct per (seed, check name), stable across versions."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ExperimentError(f"--seed must be an integer >= 0, got {seed!r}")
+        raise ExperimentError(f"seed must be an integer >= 0, got {seed!r}")
     return int(np.random.SeedSequence([seed, zlib.crc32(name.encode())]).generate_state(1)[0])
 
 
@@ -297,7 +297,7 @@ def detect_stage(exp: Experiment) -> int:
     return 2 if exp.measures.get("reward") else 1
 
 
-def inborn_strategy(champion: rp.Champion, flag: str = "--stage 1") -> int:
+def inborn_strategy(champion: rp.Champion, flag: str = "stage 1") -> int:
     """The one fixed SS or OS strategy a stage-1 experiment evolved under; an error otherwise."""
     exp = champion.experiment
     ids = {int(s) for schedule in exp.tasks.values() for s in schedule}
@@ -350,7 +350,7 @@ def random_wm(
 
 def inborn_control(champion, lifetimes, seed, backend="auto", th=Thresholds()) -> dict:
     """A stage-1 champion under the other strategy's rewards: it should keep its inborn answer."""
-    inborn = inborn_strategy(champion, "--control")
+    inborn = inborn_strategy(champion, "control")
     other = OS if inborn == SS else SS
     res, out = _run(champion, "inborn-kept", NAMES[other], lifetimes, seed, backend, th)
     kept = consistent_fraction(res.pairs["pair_choice"], res.pairs["pair_cue_side"], inborn)
@@ -379,7 +379,7 @@ def stage_2(champion, lifetimes, seed, backend="auto", th=Thresholds()) -> dict:
     reward = exp.measures.get("reward")
     if not reward:
         raise ExperimentError(
-            f"--stage 2: {champion.source} has no reward agent (measures.reward of its "
+            f"stage 2: {champion.source} has no reward agent (measures.reward of its "
             "experiment, VTA in the redesign): not a stage-2 model (try --stage 1)"
         )
     t, checks, learning, lesion, reversal = exp.world.trials, [], {}, {}, {}
@@ -427,12 +427,12 @@ def criteria(
     inborn-answer control is added (stage 1 defaults to the champion itself).
     """
     if str(stage) not in ("1", "2", "auto"):
-        raise ExperimentError(f"--stage {stage!r}: choose 1, 2 or auto")
+        raise ExperimentError(f"stage {stage!r}: choose 1, 2 or auto")
     if isinstance(lifetimes, bool) or not isinstance(lifetimes, int) or lifetimes < 1:
-        raise ExperimentError(f"--lifetimes must be an integer >= 1, got {lifetimes!r}")
+        raise ExperimentError(f"lifetimes must be an integer >= 1, got {lifetimes!r}")
     check_seed(seed, "")
     if control is not None:
-        inborn_strategy(control, "--control")  # refuse a wrong control before any lifetime runs
+        inborn_strategy(control, "control")  # refuse a wrong control before any lifetime runs
     n = detect_stage(champion.experiment) if stage == "auto" else int(stage)
     th = thresholds
     out = {

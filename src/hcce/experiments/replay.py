@@ -58,7 +58,9 @@ def with_sets(champion: Champion, sets: Sequence[str]) -> Champion:
         return champion
     exp = experiment_from_text(champion.experiment.text, champion.source, sets=tuple(sets))
     if exp.model.genome_lengths() != champion.experiment.model.genome_lengths():
-        raise ExperimentError(f"{champion.source}: --set changes the model its genomes encode")
+        raise ExperimentError(
+            f"{champion.source}: the overrides change the model its genomes encode"
+        )
     return dataclasses.replace(champion, experiment=exp)
 
 
@@ -103,7 +105,7 @@ def replay(
     names = [a.name for a in exp.model.agents]
     for agent in lesion:
         if agent not in names:
-            raise ExperimentError(f"--lesion {agent!r}: no such agent (agents: {names})")
+            raise ExperimentError(f"lesion {agent!r}: no such agent (agents: {names})")
     k = lifetimes
     params = build_params(exp.model, {n: np.tile(g, (k, 1)) for n, g in champion.genomes.items()})
     base = jax.random.fold_in(jax.random.key(seed), REPLAY_STREAM)

@@ -163,6 +163,14 @@ def load_study(name_or_path: str | Path) -> Study:
     raise ExperimentError(f"{name_or_path}: no study file or shipped study of that name")
 
 
+def shipped_studies() -> list[str]:
+    """Names of the studies shipped in the package."""
+    from importlib import resources
+
+    folder = resources.files(__package__) / "studies"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
 # ---- seeds of the key streams ---------------------------------------------------------------
 def check_seed(seed: int, epoch: int) -> int:
     return CHECK_BASE + 1000 * seed + epoch

@@ -58,7 +58,7 @@ def make_backend(
     lifetimes = experiment.evaluation.lifetimes if lifetimes is None else lifetimes
     if name == "local":
         if address is not None or workers is not None or gpus_per_worker:
-            raise BackendError("--address, --workers and --gpus-per-worker need --backend ray")
+            raise BackendError("address, workers and gpus_per_worker need the ray backend")
         from .local import LocalBackend
 
         return LocalBackend(experiment, brain, lifetimes)

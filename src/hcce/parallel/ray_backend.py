@@ -53,7 +53,7 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
     """A ``HOST:PORT`` address that nothing listens on fails now, not after Ray's retries."""
     host, sep, port = address.rpartition(":")
     if not sep or not port.isdigit():
-        raise BackendError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+        raise BackendError(f"address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
     try:
         socket.create_connection((host, int(port)), timeout=timeout).close()
     except OSError as exc:
@@ -90,7 +90,7 @@ class RayBackend:
         straggler_min_s: float = 30.0,
     ) -> None:
         if workers is not None and workers < 1:
-            raise BackendError(f"--workers must be >= 1, got {workers}")
+            raise BackendError(f"workers must be >= 1, got {workers}")
         ray = self._ray = import_ray()
         self.max_attempts = max_attempts
         self.straggler_factor, self.straggler_min_s = straggler_factor, straggler_min_s

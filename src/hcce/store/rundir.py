@@ -400,7 +400,9 @@ class RunDir:
         asks before anything starts, :meth:`set_target_epochs` again under the lock)."""
         done = self.latest_checkpoint() or 0
         if epochs < done:
-            raise fail(self.path, f"{done} epochs are complete already; --epochs {epochs} is fewer")
+            raise fail(
+                self.path, f"{done} epochs are complete already; a target of {epochs} is fewer"
+            )
 
     def set_target_epochs(self, epochs: int) -> None:
         """Record a new epoch target of an unfinished run (``hcce resume --epochs``), so later
