@@ -562,12 +562,9 @@ def study_report(
     csv: Path = typer.Option(None, help="also write one row per seed and stage to this CSV"),
 ) -> None:
     """Success per seed and stage, and the rates with Wilson 95% intervals."""
-    from hcce.experiments.study import collect, study_from_text
+    from hcce.experiments.study import collect, load_study_dir
 
-    marker = study_dir / "study.toml"
-    if not marker.is_file():
-        raise HcceError(f"{study_dir}: not a study directory (no study.toml)")
-    spec = study_from_text(marker.read_text(encoding="utf-8"), str(marker))
+    spec = load_study_dir(study_dir)
     data = collect(spec, study_dir)
     if csv is not None:
         import csv as csv_module

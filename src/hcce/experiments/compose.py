@@ -25,16 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from hcce.brain.model import where
-from hcce.experiments.spec import (
-    EVAL_KEYS,
-    SPECIES_KEYS,
-    TOP_KEYS,
-    WORLD_KEYS,
-    ExperimentError,
-)
+from hcce.experiments.spec import COMPOSE_KEYS, ExperimentError, check_keys
 
 BUILTIN = "builtin"
-COMPOSE_KEYS = {"extends", "replace"}
 MAX_DEPTH = 16
 
 
@@ -108,41 +101,13 @@ def _parse(source: str, text: str) -> dict:
 
 def _check_keys(layer: Layer) -> None:
     """Unknown keys of one layer, named where that layer wrote them."""
-
-    def bad(needle: str, message: str) -> ExperimentError:
-        return ExperimentError(f"{where(layer.source, layer.text, needle)}: {message}")
-
-    data = layer.data
-    for key in data:
-        if key not in TOP_KEYS | COMPOSE_KEYS:
-            raise bad(key, f"unknown experiment key {key!r} (allowed: {_names(TOP_KEYS)})")
-    for table, allowed, what in (
-        ("world", WORLD_KEYS, "world setting"),
-        ("evaluation", EVAL_KEYS, "evaluation setting"),
-        ("measures", {"wm", "choice", "reward"}, "measure agent"),
-        ("ps", {"size", "operators"}, "[ps] key"),
-    ):
-        value = data.get(table, {})
-        if isinstance(value, dict):
-            for key in value:
-                if key not in allowed:
-                    raise bad(key, f"unknown {what} {key!r} (allowed: {_names(allowed)})")
-    species = data.get("species", {})
-    if isinstance(species, dict):
-        for name, entry in species.items():
-            for key in entry if isinstance(entry, dict) else ():
-                if key not in SPECIES_KEYS:
-                    raise bad(
-                        f"species.{name}" if "->" not in name else name,
-                        f"species {name!r}: unknown key {key!r} (allowed: {_names(SPECIES_KEYS)})",
-                    )
-    replace = data.get("replace", [])
+    check_keys(layer.data, layer.source, layer.text, layer=True)
+    replace = layer.data.get("replace", [])
     if not isinstance(replace, list) or not all(isinstance(p, str) for p in replace):
-        raise bad("replace", "replace must be a list of dotted table names")
-
-
-def _names(keys) -> str:
-    return ", ".join(sorted(keys))
+        raise ExperimentError(
+            f"{where(layer.source, layer.text, 'replace')}: replace must be a list of dotted "
+            "table names"
+        )
 
 
 def _dotted(path: str) -> list[str]:

@@ -13,7 +13,6 @@ is that individual and a seeded one starts as copies of it (``hcce run redesign-
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -33,6 +32,7 @@ from hcce.experiments.evaluator import Evaluator, measure_names
 from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
+    experiment_from_resolved,
     experiment_from_text,
 )
 from hcce.experiments.summary import epoch_budget
@@ -62,8 +62,7 @@ def resolve_experiment(name_or_path: str | Path, sets: Sequence[str] = ()) -> Ex
     else:
         resolved = compose.resolve(text if compose.is_path(text) else f"./{text}", sets)
         source = str(path)
-    exp = experiment_from_text(resolved.text, source, resolved.origin)
-    return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
+    return experiment_from_resolved(resolved, source)
 
 
 def source_runs(exp: Experiment) -> set[str]:

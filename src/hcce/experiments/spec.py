@@ -52,6 +52,10 @@ EVAL_KEYS = {
 }  # fmt: skip
 
 
+COMPOSE_KEYS = {"extends", "replace"}  # a layer's, gone from the resolved experiment
+MEASURE_KEYS = ("wm", "choice", "reward")
+
+
 class ExperimentError(HcceError):
     """An experiment that cannot be run; the one-line message names file, line and problem."""
 
@@ -105,6 +109,43 @@ def _fail(source: str, text: str, needle: str, message: str) -> ExperimentError:
     return ExperimentError(f"{where(source, text, needle)}: {message}")
 
 
+def _names(keys) -> str:
+    return ", ".join(sorted(keys))
+
+
+def check_keys(data: dict, source: str, text, layer: bool = False) -> None:
+    """Every key of an experiment's tables is one it knows; an unknown one is named where it
+    was written (``text``: the file's text, or the layers of a composed one). ``layer``: the
+    data is one layer of a composed file, which may also say ``extends`` and ``replace``."""
+    top = TOP_KEYS | COMPOSE_KEYS if layer else TOP_KEYS
+    for key in data:
+        if key not in top:
+            raise _fail(source, text, key, f"unknown experiment key {key!r} "
+                        f"(allowed: {_names(TOP_KEYS)})")  # fmt: skip
+    for table, allowed, what in (
+        ("world", WORLD_KEYS, "world setting"),
+        ("evaluation", EVAL_KEYS, "evaluation setting"),
+    ):
+        for key in data.get(table, {}) if isinstance(data.get(table), dict) else ():
+            if key not in allowed:
+                raise _fail(source, text, key, f"unknown {what} {key!r} "
+                            f"(allowed: {_names(allowed)})")  # fmt: skip
+    measures = data.get("measures", {})
+    for key in measures if isinstance(measures, dict) else ():
+        if key not in MEASURE_KEYS:
+            raise _fail(source, text, key, f"unknown measure agent {key!r} (wm, choice, reward)")
+    ps = data.get("ps", {})
+    if not isinstance(ps, dict) or set(ps) - {"size", "operators"}:
+        raise _fail(source, text, "[ps]", "[ps] takes size and operators")
+    species = data.get("species", {})
+    for name, entry in species.items() if isinstance(species, dict) else ():
+        unknown = sorted(set(entry) - SPECIES_KEYS) if isinstance(entry, dict) else []
+        if unknown:
+            at = where(source, text, f"species.{name}" if "->" not in name else name)
+            raise ExperimentError(f"{at}: species {name!r}: unknown key {unknown[0]!r} "
+                                  f"(allowed: {_names(SPECIES_KEYS)})")  # fmt: skip
+
+
 def _operators(table: Any, at: str) -> Operators:
     if table is None:
         return Operators()
@@ -140,9 +181,6 @@ def _tasks(table: Any, world: WorldConfig, source: str, text: str) -> dict[str, 
 def _world(table: Any, source: str, text: str) -> WorldConfig:
     if not isinstance(table, dict):
         raise ExperimentError(f"{source}: [world] must be a table")
-    for key in table:
-        if key not in WORLD_KEYS:
-            raise _fail(source, text, key, f"unknown world setting {key!r}")
     try:
         return WorldConfig(**table)
     except (TypeError, ValueError) as exc:
@@ -151,8 +189,6 @@ def _world(table: Any, source: str, text: str) -> WorldConfig:
 
 def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[SpeciesDecl, ...]:
     ps_defaults = data.get("ps", {})
-    if not isinstance(ps_defaults, dict) or set(ps_defaults) - {"size", "operators"}:
-        raise _fail(source, text, "[ps]", "[ps] takes size and operators")
     table = data.get("species")
     if not isinstance(table, dict) or not table:
         raise ExperimentError(f"{source}: an experiment needs [species.NAME] tables")
@@ -162,9 +198,6 @@ def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[Sp
         at = where(source, text, f"species.{name}" if "->" not in name else name)
         if not isinstance(entry, dict):
             raise ExperimentError(f"{at}: species {name!r} must be a table")
-        unknown = sorted(set(entry) - SPECIES_KEYS)
-        if unknown:
-            raise ExperimentError(f"{at}: species {name!r}: unknown key {unknown[0]!r}")
         is_cg = "members" in entry
         if not is_cg and name not in lengths:
             raise ExperimentError(
@@ -225,13 +258,9 @@ def experiment_from_text(
     if "extends" in data or "replace" in data or sets:
         from hcce.experiments.compose import from_text
 
-        resolved = from_text(text, source, sets)
-        exp = experiment_from_text(resolved.text, source, resolved.origin)
-        return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
+        return experiment_from_resolved(from_text(text, source, sets), source)
     text, shown = (text, text) if origin is None else (origin, text)
-    for key in data:
-        if key not in TOP_KEYS:
-            raise _fail(source, text, key, f"unknown experiment key {key!r}")
+    check_keys(data, source, text)
     if data.get("format_version", FORMAT_VERSION) != FORMAT_VERSION:
         raise ExperimentError(f"{source}: format_version must be {FORMAT_VERSION}")
     try:
@@ -240,14 +269,9 @@ def experiment_from_text(
         raise ExperimentError(str(exc)) from None
     world = _world(data.get("world", {}), source, text)
     evaluation = data.get("evaluation", {})
-    unknown = sorted(set(evaluation) - EVAL_KEYS)
-    if unknown:
-        raise _fail(source, text, unknown[0], f"unknown evaluation setting {unknown[0]!r}")
     measures = data.get("measures", {})
     agents = {a.name for a in model.agents}
     for key, agent in measures.items():
-        if key not in ("wm", "choice", "reward"):
-            raise _fail(source, text, key, f"unknown measure agent {key!r} (wm, choice, reward)")
         if agent not in agents:
             raise _fail(
                 source, text, f'"{agent}"', f"measure {key!r} names unknown agent {agent!r}"
@@ -264,12 +288,19 @@ def experiment_from_text(
         model=model,
         world=world,
         tasks=_tasks(data.get("tasks"), world, source, text),
-        measures={k: measures.get(k) for k in ("wm", "choice", "reward")},
+        measures={k: measures.get(k) for k in MEASURE_KEYS},
         species=_species(data, model, source, text),
         evaluation=Evaluation(**evaluation),
         source=source,
         text=shown,
     )
+
+
+def experiment_from_resolved(resolved, source: str) -> Experiment:
+    """The experiment of a :class:`hcce.experiments.compose.Resolved`: its resolved text, errors
+    located in its layers, its bases and overrides recorded."""
+    exp = experiment_from_text(resolved.text, source, resolved.origin)
+    return dataclasses.replace(exp, bases=tuple(resolved.chain[:-1]), sets=resolved.sets)
 
 
 def load_experiment(path: str | Path, sets: tuple[str, ...] = ()) -> Experiment:

@@ -46,6 +46,7 @@ from hcce.brain.model import where
 from hcce.experiments import replay as rp
 from hcce.experiments.criteria import Thresholds, success_checks
 from hcce.experiments.spec import ExperimentError
+from hcce.store import atomic
 
 FORMAT = "hcce.study"
 CHECK_BASE, TEST_BASE = 1_000_000, 2_000_000
@@ -150,6 +151,14 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
     )
 
 
+def load_study_dir(study_dir: str | Path) -> Study:
+    """The study a study directory holds (its study.toml, as it was run)."""
+    marker = Path(study_dir) / "study.toml"
+    if not marker.is_file():
+        raise ExperimentError(f"{study_dir}: not a study directory (no study.toml)")
+    return study_from_text(marker.read_text(encoding="utf-8"), str(marker))
+
+
 def load_study(name_or_path: str | Path) -> Study:
     """A study file, or the name of a shipped one (``hcce/experiments/studies/NAME.toml``)."""
     from importlib import resources
@@ -181,12 +190,6 @@ def test_seed(seed: int) -> int:
 
 
 # ---- running -------------------------------------------------------------------------------
-def _write_json(path: Path, data) -> None:
-    from hcce.store import atomic
-
-    atomic.write_json(path, data)
-
-
 def _read_json(path: Path):
     return json.loads(path.read_text()) if path.is_file() else None
 
@@ -236,18 +239,17 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
             champ = _champion_of(exp, engine, state, evaluate, f"{out} epoch {state.epoch}")
             judged = _judge(champ, stage, study.check_lifetimes, check_seed(seed, state.epoch))
             checks[state.epoch] = judged
-            _write_json(checks_path, {str(k): v for k, v in sorted(checks.items())})
+            atomic.write_json(checks_path, {str(k): v for k, v in sorted(checks.items())})
             say(f"seed {seed} {stage.name} epoch {state.epoch}: check "
                 f"{'met' if judged['met'] else 'not met'}")  # fmt: skip
         return bool(checks[state.epoch]["met"])
 
     base.mkdir(parents=True, exist_ok=True)
-    resume = store.RunDir.exists(out)
-    if resume and store.RunDir.open(out).status == "finished":
-        resume = False  # killed between the run's end and its test: only the test is left
-    else:
+    started = store.RunDir.exists(out)
+    # a run finished but untested (killed between the two): only the test is left
+    if not (started and store.RunDir.open(out).status == "finished"):
         run_experiment(
-            stage.experiment, out, seed=seed, epochs=stage.epochs, resume=resume,
+            stage.experiment, out, seed=seed, epochs=stage.epochs, resume=started,
             sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
             keep=store.KeepPolicy(last=1), notify=say,
             allow_other_build=True,  # a study goes on on another machine, recorded in run.json
@@ -276,7 +278,7 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
         "build": run.build,
         "command": f"hcce study run {study.source} --seed {seed} --stage {stage.name}",
     }
-    _write_json(result_path, result)
+    atomic.write_json(result_path, result)
     return result
 
 
@@ -301,8 +303,6 @@ def run_study(
                 "choose another directory"
             )
     else:
-        from hcce.store import atomic
-
         atomic.write_text(marker, study.text)
     results = []
     for seed in seeds or study.seeds:

@@ -1,6 +1,6 @@
-// hcce native CPU kernel: one synchronous network step with plasticity (docs/model.md §3.1-§3.2) for
-// B assemblies, one group of V assemblies at a time per thread, each target row's *live*
-// synapses only.
+// hcce native CPU kernel: one synchronous network step with plasticity (docs/model.md
+// §3.1-§3.2) for B assemblies, one group of V assemblies at a time per thread, each target
+// row's *live* synapses only.
 //
 // The rows of an agent (E targets, then I targets) come in tiles of V rows (V = 4, 8 or 16,
 // a runtime attribute), one row per SIMD lane, so the drive, the activation and the rule's
@@ -187,9 +187,9 @@ struct Kernel {
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
   // The presynaptic values of one vector slot. Where the build targets AVX-512 (newer cores)
   // the hardware gather: measured 7% faster on the kernel than scalar loads on an AVX-512 Xeon
-  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere the indices are read as scalars: on Zen 1 the
-  // gather instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs an extract per
-  // lane. Same values either way.
+  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere the indices are read as scalars: on
+  // Zen 1 the gather instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs
+  // an extract per lane. Same values either way.
   static inline vf gather(const float* base, const int16_t* idx) {
 #if defined(__AVX512F__)
     if constexpr (V == 8) {

@@ -112,7 +112,7 @@ def default_isa() -> str:
     return runnable[-1]
 
 
-def native_vector(flags: frozenset[str] | None = None) -> int:
+def vector_width() -> int:
     """Rows per kernel tile: 8 (a 256-bit vector of float32), AVX-512 machines included,
     unless ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (tests and benchmarks). Why not 16 on
     AVX-512: measured on an AVX-512 Xeon (docs/performance.md), a real stage-2 epoch ran
@@ -211,11 +211,6 @@ def load(build: Build | None = None) -> str:
         raise NativeUnavailable(_failed[build]) from None
     _loaded[build] = build.target
     return build.target
-
-
-def vector_width() -> int:
-    """Rows per tile for the kernel (:func:`native_vector`)."""
-    return native_vector()
 
 
 def available(build: Build | None = None) -> tuple[bool, str]:
