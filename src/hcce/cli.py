@@ -77,6 +77,23 @@ def _print_builds(ran_on: dict, made_on: dict | None) -> None:
     console.print(f"  champion made on: {rich.markup.escape(describe(made_on))}", highlight=False)
 
 
+def _writable(file: Path | None, option: str, *, directory: bool = False) -> None:
+    """Refuse, before any work, an output this process cannot write (a read-only run
+    directory, a missing parent): one line naming the option and the place."""
+    from hcce.store import StoreError
+    from hcce.store.atomic import check_writable
+
+    if file is None:
+        return
+    where = Path(file) if directory else Path(file).parent
+    if not directory and not where.is_dir():
+        raise HcceError(f"{option} {file}: no such directory {where}")
+    try:
+        check_writable(where)
+    except StoreError as e:
+        raise HcceError(f"{option} {file}: {e}; write it elsewhere") from None
+
+
 def _sources(items: list[str]) -> dict[str, str]:
     out = {}
     for item in items:
@@ -288,6 +305,7 @@ def resume(
     from hcce.progress import EpochProgress
 
     rundir = store.RunDir.open(run_dir)
+    rundir.check_config_identity()  # an edited config.toml, before anything starts
     if rundir.status == "finished" and out is None:
         raise HcceError(
             f"{run_dir}: the run is finished; nothing to resume (to go on past it, continue a "
@@ -351,6 +369,8 @@ def replay(
     from hcce.experiments.criteria import parse_task
     from hcce.viz.criteria import trial_label
 
+    _writable(trace, "--trace")
+    _writable(figure, "--figure")
     champ = rp.with_sets(rp.load(champion), sets)
     if trials is not None:
         champ = rp.with_trials(champ, trials)
@@ -424,15 +444,16 @@ def criteria(
 
     if stage not in ("1", "2", "auto"):
         raise HcceError(f"--stage {stage!r}: choose 1, 2 or auto")
-    if markdown and not markdown.parent.is_dir():
-        raise HcceError(f"--markdown {markdown}: no such directory {markdown.parent}")
+    _writable(markdown, "--markdown")
     champ = rp.with_sets(rp.load(champion), sets)
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     other = rp.load(control) if control else None
     result = check_criteria(champ, stage, lifetimes, seed, other, brain)
     if markdown:
-        markdown.write_text(to_markdown(result) + "\n")
+        from hcce.store.atomic import write_text
+
+        write_text(markdown, to_markdown(result) + "\n")
     if as_json:
         print(json.dumps(result))
     else:
@@ -502,8 +523,12 @@ def report(
     ),
 ) -> None:
     """Write one self-contained HTML report of a run: species, fitness, champion, trials."""
+    from hcce.store import RunDir
     from hcce.viz.report import write_evolution_figures, write_report
 
+    RunDir.open(run_dir).close()  # a missing or damaged run is named before anything else
+    _writable(out if out is not None else run_dir / "report.html", "--out")
+    _writable(figures, "--figures", directory=True)
     path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=_note)
     console.print(f"report: {path}")
     if figures is not None:
@@ -550,6 +575,7 @@ def study_run(
     if unknown:
         raise HcceError(f"{study}: no seed or stage {unknown[0]!r} in this study")
     out = out or Path("studies") / spec.name
+    _writable(out, "--out", directory=True)
     run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print)
     _print_study(spec, out)
 
@@ -564,6 +590,7 @@ def study_report(
     """Success per seed and stage, and the rates with Wilson 95% intervals."""
     from hcce.experiments.study import collect, load_study_dir
 
+    _writable(csv, "--csv")
     spec = load_study_dir(study_dir)
     data = collect(spec, study_dir)
     if csv is not None:

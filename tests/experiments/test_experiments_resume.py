@@ -7,14 +7,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from experiment_cases import STAGE_1, STAGE_2, write
 from hcce import store
+from hcce.cli import app
 
 HCCE = [sys.executable, "-m", "hcce.cli"]
 
@@ -23,23 +24,28 @@ def _env() -> dict:
     return {**os.environ, "JAX_PLATFORMS": "cpu"}
 
 
-def test_kill_and_resume_equals_uninterrupted(tmp_path: Path) -> None:
-    path = write(tmp_path, "s1", STAGE_1.replace("epochs = 2", "epochs = 4"))
-    clean, killed = tmp_path / "clean", tmp_path / "killed"
-    subprocess.run([*HCCE, "run", str(path), "--out", str(clean)], check=True, env=_env(),
-                   capture_output=True)  # fmt: skip
-    proc = subprocess.Popen([*HCCE, "run", str(path), "--out", str(killed)], env=_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if (killed / "checkpoints" / "epoch_000002.json").exists():
-            break
-        time.sleep(0.05)
-    if proc.poll() is not None:
-        pytest.fail("the run ended before it could be killed")
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert store.RunDir.open(killed).status == "running"
+@pytest.fixture(scope="module")
+def four_epochs(tmp_path_factory) -> tuple[Path, Path]:
+    """The experiment (4 epochs) and its run, uninterrupted."""
+    tmp = tmp_path_factory.mktemp("clean")
+    path = write(tmp, "s1", STAGE_1.replace("epochs = 2", "epochs = 4"))
+    subprocess.run([*HCCE, "run", str(path), "--out", str(tmp / "clean")], check=True,
+                   env=_env(), capture_output=True)  # fmt: skip
+    return path, tmp / "clean"
+
+
+# A kill while the first epoch compiles, and one between epoch 3's .npz and its record
+# (hcce.faults: the process kills itself there, so the window is hit every time).
+@pytest.mark.parametrize("point", ["compile", "npz-record@3"])
+def test_kill_and_resume_equals_uninterrupted(tmp_path: Path, four_epochs, point) -> None:
+    path, clean = four_epochs
+    killed = tmp_path / "killed"
+    proc = subprocess.run([*HCCE, "run", str(path), "--out", str(killed)],
+                          env={**_env(), "HCCE_FAULT": point}, capture_output=True)  # fmt: skip
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    with store.RunDir.open(killed) as run:
+        assert run.status == "running"
+        assert run.checkpoints.epochs() == ([] if point == "compile" else [1, 2])
     resumed = subprocess.run([*HCCE, "resume", str(killed)], env=_env(), capture_output=True,
                              text=True)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr
@@ -48,12 +54,13 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path: Path) -> None:
     assert a.epoch == b.epoch == 4
     for name, array in a.arrays.items():
         assert np.array_equal(array, b.arrays[name], equal_nan=True), name
+    ma, mb = store.RunDir.open(clean).metrics(), store.RunDir.open(killed).metrics()
+    assert ma.rows("species") == mb.rows("species") and ma.rows("measures") == mb.rows("measures")
     ca, cb = store.load_champion(clean), store.load_champion(killed)
     for name, genome in ca.genomes.items():
         assert np.array_equal(genome, cb.genomes[name])
-    again = subprocess.run([*HCCE, "resume", str(killed)], env=_env(), capture_output=True,
-                           text=True)  # fmt: skip
-    assert again.returncode == 2 and "finished" in again.stderr
+    again = CliRunner().invoke(app, ["resume", str(killed)])
+    assert again.exit_code == 2 and "finished" in again.output
 
 
 def test_frozen_species_missing_from_the_source(tmp_path: Path) -> None:

@@ -68,6 +68,8 @@ def test_link_terminals_and_activity() -> None:
         (np.full(36, 1.5), "outside [0, 1]"),
         (np.r_[np.zeros(35), np.nan], "gene (35,) = nan"),
         (np.r_[-1e-9, np.zeros(35)], "outside [0, 1]"),
+        (np.full(36, 0.5 + 0j), "genes must be real numbers, got dtype complex128"),
+        (np.array(["0.5"] * 36), "genes must be real numbers, got dtype <U3"),
     ],
 )
 def test_bad_cortical_genome(genes, message) -> None:

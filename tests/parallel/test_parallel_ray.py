@@ -151,3 +151,39 @@ def test_bench_quick_runs_on_the_cluster(cluster) -> None:
     assert set(result["seconds"]) >= {"local", "ray, 1 worker", "ray, 2 workers"}
     assert all(result["identical"].values())
     assert "overhead" in console.export_text()
+
+
+def test_workers_that_never_start_time_out_naming_one(
+    cluster, experiment, tmp_path, monkeypatch
+) -> None:
+    """A worker Ray cannot place (it asks for a GPU the cluster lacks) sits in start-up: the
+    backend reports progress, then gives up after the settable timeout with one line naming
+    the worker and what it was waiting for, before any file of the run is written."""
+    heard = []
+    exp = resolve_experiment(experiment)
+    with pytest.raises(parallel.BackendError) as err:
+        parallel.make_backend("ray", exp, "jax", workers=1, gpus_per_worker=1.0,
+                              start_timeout_s=1.5, on_start=heard.append)  # fmt: skip
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("Ray worker 1 of 1 did not start within 1.5 s: its process never")
+    assert "HCCE_RAY_START_TIMEOUT" in message
+    # the run it was for stays as it was: here, never started
+    monkeypatch.setenv("HCCE_RAY_START_TIMEOUT", "1")
+    out = tmp_path / "never"
+    with pytest.raises(parallel.BackendError, match="within 1 s"):
+        run_experiment(experiment, out, brain="jax", evaluation="ray", workers=1,
+                       gpus_per_worker=1.0, notify=heard.append)  # fmt: skip
+    assert not out.exists()
+
+
+def test_start_timeout_from_the_environment(monkeypatch) -> None:
+    from hcce.parallel.ray_backend import start_timeout
+
+    monkeypatch.setenv("HCCE_RAY_START_TIMEOUT", "12.5")
+    assert start_timeout() == 12.5 and start_timeout(3) == 3.0
+    monkeypatch.setenv("HCCE_RAY_START_TIMEOUT", "soon")
+    with pytest.raises(parallel.BackendError, match="HCCE_RAY_START_TIMEOUT='soon': expected"):
+        start_timeout()
+    monkeypatch.delenv("HCCE_RAY_START_TIMEOUT")
+    assert start_timeout() == 300.0

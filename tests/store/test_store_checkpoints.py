@@ -71,8 +71,8 @@ def test_resaving_an_epoch_withdraws_its_record_first(tmp_path, monkeypatch) -> 
     ck.save(4, {"a": np.zeros(2)}, {})
     real = atomic.write_bytes
 
-    def crash(path, data):
-        real(path, data)
+    def crash(path, data, **kw):
+        real(path, data, **kw)
         raise KeyboardInterrupt  # "killed" after the new .npz, before its record
 
     monkeypatch.setattr(atomic, "write_bytes", crash)

@@ -9,7 +9,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import store_kill_child as child
 
@@ -35,42 +34,17 @@ def _child(run_dir: Path, *extra: str) -> subprocess.Popen:
 
 
 def _uninterrupted(tmp_path: Path) -> Path:
-    engine, evaluate = child.engine_and_evaluator()
     out = tmp_path / "straight"
-    with RunDir.create(out, child.CONFIG, "kill-toy", seed=child.SEED) as run:
-        store.evolve(run, engine, evaluate, EPOCHS)
-        run.finish({})
+    child.run_toy(out, EPOCHS)
     return out
 
 
 def _resume(run_dir: Path) -> None:
-    engine, evaluate = child.engine_and_evaluator()
-    with RunDir.create(run_dir, child.CONFIG, "kill-toy", seed=child.SEED, resume=True) as run:
-        store.evolve(run, engine, evaluate, EPOCHS)
-        run.finish({})
+    child.run_toy(run_dir, EPOCHS)
 
 
 def _assert_identical(a: Path, b: Path) -> None:
-    """Same final ecosystem (bit for bit), same checkpoint bytes, same metrics but times."""
-    engine, _ = child.engine_and_evaluator()
-    ra, rb = RunDir.open(a), RunDir.open(b)
-    assert ra.checkpoints.epochs() == rb.checkpoints.epochs() == list(range(1, EPOCHS + 1))
-    for e in ra.checkpoints.epochs():
-        assert ra.checkpoints.npz_path(e).read_bytes() == rb.checkpoints.npz_path(e).read_bytes()
-    sa, sb = store.load_state(ra, engine), store.load_state(rb, engine)
-    assert sa.epoch == sb.epoch == EPOCHS
-    for table in ("populations", "fitness", "secondary"):
-        for name in engine.names:
-            x, y = getattr(sa, table)[name], getattr(sb, table)[name]
-            assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), (table, name)
-    np.testing.assert_array_equal(sa.best_assembly, sb.best_assembly)
-    assert sa.best_score == sb.best_score
-    ma, mb = ra.metrics(), rb.metrics()
-    assert ma.rows("species") == mb.rows("species") and ma.rows("measures") == mb.rows("measures")
-    cols = slice(0, 5)  # epoch, evaluations, assemblies, coverage, best_score (not the times)
-    assert [r[cols] for r in ma.rows("epochs")] == [r[cols] for r in mb.rows("epochs")]
-    assert len(ma.rows("epochs")) == EPOCHS
-    ra.close(), rb.close()
+    child.assert_identical(a, b, EPOCHS)
 
 
 def test_sigkill_mid_run_then_resume_is_bit_identical(tmp_path) -> None:
@@ -95,28 +69,6 @@ def test_sigkill_mid_run_then_resume_is_bit_identical(tmp_path) -> None:
     resumed = RunDir.open(run_dir)
     assert resumed.status == "finished" and len(resumed.info["resumes"]) == 1
     assert resumed.info["resumes"][0]["from_checkpoint"] >= 3
-    _assert_identical(run_dir, _uninterrupted(tmp_path))
-
-
-def test_kill_between_checkpoint_data_and_record(tmp_path) -> None:
-    """Killed after epoch 5's .npz is in place but before its record: 4 is the last complete
-    epoch; metrics of epoch index 4 outlived it and are replaced on resume."""
-    run_dir = tmp_path / "torn"
-    with _child(run_dir, "--die-at-record", "5") as proc:
-        out = proc.communicate(timeout=60)[0]
-    assert proc.returncode == -signal.SIGKILL, out
-    with RunDir.open(run_dir) as torn:
-        assert torn.checkpoints.npz_path(5).is_file() and torn.latest_checkpoint() == 4
-        assert list(torn.metrics().epochs()["epoch"]) == [0, 1, 2, 3, 4]
-    out = subprocess.run(
-        [sys.executable, str(CHILD), str(run_dir), str(EPOCHS)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=ENV,
-    )
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split()[:2] == ["done", "5"]  # continued with the epoch it lost
     _assert_identical(run_dir, _uninterrupted(tmp_path))
 
 

@@ -84,7 +84,7 @@ def test_unfinished_run_needs_resume_with_the_same_config(tmp_path) -> None:
 
 def test_a_running_run_is_locked(tmp_path) -> None:
     run = _create(tmp_path / "r")
-    with pytest.raises(StoreError, match="in use by another process"):
+    with pytest.raises(StoreError, match=f"in use by process {os.getpid()} "):
         RunDir.resume(tmp_path / "r")
     run.close()
     RunDir.resume(tmp_path / "r").close()

@@ -101,3 +101,30 @@ def test_a_nan_action_never_corrupts_the_state() -> None:
         assert np.all(np.isfinite(np.asarray(leaf, np.float64)))
     # NaN is a stopped wheel: the robots stay at their (last) pair start poses.
     np.testing.assert_array_equal(np.asarray(state.pos), np.asarray(state.start_poses)[:, -1, :2])
+
+
+def test_an_action_of_the_wrong_shape_or_type_is_refused_at_trace_time() -> None:
+    """Two real wheel speeds, or one line naming the shape: a third speed would be dropped
+    and a single one broadcast to both wheels otherwise."""
+    import pytest
+
+    from hcce.world import ActionError
+
+    params = make_params(CFG, "os")
+    key = jax.random.key(0)
+    _, state = reset(key, params, CFG)
+    jitted = jax.jit(lambda s, a: step(key, s, a, params, CFG)[2])
+    assert float(jitted(state, jnp.array([0.1, 0.1]))) == 0.0
+    for action, message in [
+        ([0.1, 0.1, 0.1], "shape (2,), got shape (3,)"),
+        ([0.1], "shape (2,), got shape (1,)"),
+        ([], "shape (2,), got shape (0,)"),
+        (np.array([0.1 + 1j, 0.1]), "real wheel speeds (m/s), got dtype complex"),
+    ]:
+        with pytest.raises(ActionError) as err:
+            jitted(state, jnp.asarray(action))
+        assert message in str(err.value)
+    states = jax.tree.map(lambda x: jnp.stack([x, x]), state)
+    batch_params = jax.tree.map(lambda x: jnp.stack([x, x]), params)
+    with pytest.raises(ActionError, match="got shape"):
+        step_batch(key, states, jnp.zeros((2, 3)), batch_params, CFG)

@@ -267,6 +267,7 @@ def run_experiment(
                 address=address,
                 workers=workers,
                 gpus_per_worker=gpus_per_worker,
+                on_start=notify,
             )
         )
         described = evaluate.describe()

@@ -30,12 +30,15 @@ N_RULES = 10
 
 
 class GenomeError(HcceError):
-    """A genome of the wrong length or with values outside [0, 1]; names the genome."""
+    """A genome of the wrong type or length, or with values outside [0, 1]; names it."""
 
 
 def check_genome(genes: np.ndarray, length: int, name: str) -> np.ndarray:
-    """Return ``genes`` as float64 after checking its last axis and its values."""
-    arr = np.asarray(genes, dtype=np.float64)
+    """Return ``genes`` as float64 after checking its type, its last axis and its values."""
+    raw = np.asarray(genes)
+    if raw.dtype.kind not in "biuf":  # complex would lose its imaginary part with a warning
+        raise GenomeError(f"genome {name!r}: genes must be real numbers, got dtype {raw.dtype}")
+    arr = raw.astype(np.float64)
     if arr.ndim == 0 or arr.shape[-1] != length:
         got = arr.shape[-1] if arr.ndim else "a scalar"
         raise GenomeError(f"genome {name!r}: expected {length} genes, got {got}")

@@ -22,6 +22,7 @@ Ray is an optional extra (``pip install "hcce[ray]"``), imported only by the ``r
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from .errors import BackendError
@@ -45,6 +46,8 @@ def make_backend(
     workers: int | None = None,
     cpus_per_worker: int | None = None,
     gpus_per_worker: float = 0.0,
+    start_timeout_s: float | None = None,
+    on_start: Callable[[str], None] | None = None,
 ) -> LocalBackend | RayBackend:
     """The evaluation backend ``name`` for ``experiment`` with brain step ``brain`` (``auto``,
     ``jax``, ``native``; ``auto`` is resolved where the evaluator runs: on each Ray worker).
@@ -53,7 +56,9 @@ def make_backend(
     on this machine, ``"auto"`` or ``HOST:PORT`` joins a running one; ``workers`` actors
     (default: one per CPU of the cluster) of ``cpus_per_worker`` CPUs (default: the cluster's
     CPUs shared out) and ``gpus_per_worker`` GPUs (Ray hides the GPUs from an actor that asks
-    for none). Bad input raises :class:`BackendError`.
+    for none). ``start_timeout_s`` (default ``HCCE_RAY_START_TIMEOUT``, else 300 s): how long
+    the workers may take to start; ``on_start`` hears their progress meanwhile. Bad input
+    raises :class:`BackendError`.
     """
     lifetimes = experiment.evaluation.lifetimes if lifetimes is None else lifetimes
     if name == "local":
@@ -73,6 +78,8 @@ def make_backend(
             workers=workers,
             cpus_per_worker=cpus_per_worker,
             gpus_per_worker=gpus_per_worker,
+            start_timeout_s=start_timeout_s,
+            on_start=on_start,
         )
     raise BackendError(f"unknown evaluation backend {name!r}; choose one of: {', '.join(BACKENDS)}")
 

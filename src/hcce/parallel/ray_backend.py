@@ -30,7 +30,7 @@ import statistics
 import time
 import warnings
 from collections import Counter, deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +39,28 @@ import hcce
 
 from .errors import BackendError
 from .worker import EvaluatorWorker, encode_key, worker_env
+
+TIMEOUT_ENV = "HCCE_RAY_START_TIMEOUT"
+DEFAULT_START_TIMEOUT_S = 300.0
+PROGRESS_EVERY_S = 10.0
+
+
+def start_timeout(given: float | None = None) -> float:
+    """How long workers may take to start: ``given``, else ``HCCE_RAY_START_TIMEOUT``
+    (seconds), else 300 s (a cold start, JAX import and evaluator build, takes ~50 s on
+    2 loaded cores)."""
+    if given is not None:
+        return float(given)
+    text = os.environ.get(TIMEOUT_ENV, "")
+    if not text:
+        return DEFAULT_START_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value > 0:
+        raise BackendError(f"{TIMEOUT_ENV}={text!r}: expected a number of seconds > 0")
+    return value
 
 
 def import_ray():
@@ -84,7 +106,8 @@ class RayBackend:
         workers: int | None = None,
         cpus_per_worker: int | None = None,
         gpus_per_worker: float = 0.0,
-        start_timeout_s: float = 600.0,
+        start_timeout_s: float | None = None,
+        on_start: Callable[[str], None] | None = None,
         max_attempts: int = 3,
         straggler_factor: float = 5.0,
         straggler_min_s: float = 30.0,
@@ -117,10 +140,11 @@ class RayBackend:
         }
         self._args = (ray.put(experiment_text), brain, lifetimes, worker_env(self.cpus, cache))
         self._cls = ray.remote(EvaluatorWorker)
-        self._actors = [self._spawn() for _ in range(self.workers)]
+        self._actors = [self._cls.options(**self._options).remote(*self._args)
+                        for _ in range(self.workers)]  # fmt: skip
         self._generation = [0] * self.workers
         try:
-            self.infos = self._check_workers(start_timeout_s)
+            self.infos = self._check_workers(start_timeout(start_timeout_s), on_start)
         except BaseException:
             self.close()
             raise
@@ -158,22 +182,65 @@ class RayBackend:
         return True
 
     def _spawn(self):
-        return self._cls.options(**self._options).remote(*self._args)
+        """A replacement actor; its evaluator is built before the first chunk it is sent
+        (an actor runs its calls in order)."""
+        actor = self._cls.options(**self._options).remote(*self._args)
+        actor.start.remote()
+        return actor
 
-    def _check_workers(self, timeout: float) -> list[dict]:
+    def _check_workers(self, timeout: float, on_start: Callable[[str], None] | None) -> list:
+        """Wait for every worker's process, then its evaluator, saying how far they are every
+        ``PROGRESS_EVERY_S`` seconds; past ``timeout`` one line names a worker that is not
+        ready and what it was doing."""
         ray = self._ray
-        try:
-            infos = ray.get([a.info.remote() for a in self._actors], timeout=timeout)
-        except ray.exceptions.GetTimeoutError:
-            raise BackendError(
-                f"the {self.workers} Ray workers did not start within {timeout:.0f} s "
-                f"(does the cluster have {self.cpus} free CPUs per worker?)"
-            ) from None
-        except ray.exceptions.RayError as exc:
-            first = str(exc).strip().splitlines()[-1]
-            raise BackendError(
-                f"a Ray worker failed to start (is hcce installed?): {first}"
-            ) from None
+        n = self.workers
+        up = {a.pid.remote(): i for i, a in enumerate(self._actors)}
+        built = {a.start.remote(): i for i, a in enumerate(self._actors)}
+        procs: dict[int, dict] = {}
+        infos: dict[int, dict] = {}
+        t0 = last = time.monotonic()
+        while len(infos) < n:
+            left = t0 + timeout - time.monotonic()
+            if left <= 0:
+                raise BackendError(self._not_started(timeout, procs, infos))
+            waiting = [r for r, i in up.items() if i not in procs]
+            waiting += [r for r, i in built.items() if i not in infos]
+            ready, _ = ray.wait(waiting, num_returns=len(waiting), timeout=min(1.0, left))
+            try:
+                for ref in ready:
+                    if ref in up:
+                        procs[up[ref]] = ray.get(ref)
+                    else:
+                        infos[built[ref]] = ray.get(ref)
+            except ray.exceptions.RayError as exc:
+                first = str(exc).strip().splitlines()[-1]
+                raise BackendError(
+                    f"a Ray worker failed to start (is hcce installed?): {first}"
+                ) from None
+            now = time.monotonic()
+            if on_start is not None and len(infos) < n and now - last >= PROGRESS_EVERY_S:
+                last = now
+                on_start(f"Ray workers: {len(procs)} of {n} processes up, {len(infos)} of {n} "
+                         f"evaluators built ({now - t0:.0f} s of {timeout:g} s)")  # fmt: skip
+        if on_start is not None and time.monotonic() - t0 >= PROGRESS_EVERY_S:
+            on_start(f"Ray workers: {n} of {n} ready in {time.monotonic() - t0:.0f} s")
+        return self._checked([infos[i] for i in range(n)])
+
+    def _not_started(self, timeout: float, procs: Mapping, infos: Mapping) -> str:
+        for i in range(self.workers):
+            if i in infos:
+                continue
+            head = f"Ray worker {i + 1} of {self.workers} did not start within {timeout:g} s"
+            if i not in procs:
+                doing = (f"its process never came up (waiting for {self.cpus} free CPUs on "
+                         f"the cluster at {self.address}, or for Ray to launch it)")  # fmt: skip
+            else:
+                where = f"pid {procs[i]['pid']} on {procs[i]['node']}"
+                doing = f"its process ({where}) was still building the evaluator"
+            return f"{head}: {doing}; {TIMEOUT_ENV} sets the limit (seconds)"
+        return f"the Ray workers did not start within {timeout:g} s"  # pragma: no cover
+
+    def _checked(self, infos: list[dict]) -> list[dict]:
         import jax
 
         for info in infos:

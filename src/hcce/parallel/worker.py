@@ -60,7 +60,11 @@ def decode_key(data: np.ndarray, impl: str | None):
 
 class EvaluatorWorker:
     """The actor's state: the experiment's :class:`Evaluator`, compiled on the first chunk
-    and warm afterwards (every chunk has the experiment's one chunk shape)."""
+    and warm afterwards (every chunk has the experiment's one chunk shape).
+
+    The constructor only stores its arguments, so the driver can tell a worker whose process
+    has not started (no free CPUs, Ray still launching it) from one that is building its
+    evaluator (:meth:`start`: importing JAX, reading the experiment)."""
 
     def __init__(
         self, experiment_text: str, brain: str, lifetimes: int, env: Mapping[str, str]
@@ -68,18 +72,26 @@ class EvaluatorWorker:
         self.env_applied = "jax" not in sys.modules
         if self.env_applied:
             os.environ.update(env)
+        self.args = (experiment_text, brain, lifetimes)
         self.error = None
         self.brain = brain
-        try:
-            from hcce.brain.backend import resolve_backend
-            from hcce.experiments.evaluator import Evaluator
-            from hcce.experiments.spec import experiment_from_text
+        self.evaluator = None
 
-            experiment = experiment_from_text(experiment_text, "<experiment shipped to worker>")
-            self.brain = resolve_backend(brain)
-            self.evaluator = Evaluator(experiment, self.brain, lifetimes=lifetimes)
-        except Exception as exc:  # reported by info(), after the version check
-            self.error = f"{type(exc).__name__}: {exc}"
+    def start(self) -> dict:
+        """Build the evaluator (once) and say who this worker is (:meth:`info`)."""
+        if self.evaluator is None and self.error is None:
+            text, brain, lifetimes = self.args
+            try:
+                from hcce.brain.backend import resolve_backend
+                from hcce.experiments.evaluator import Evaluator
+                from hcce.experiments.spec import experiment_from_text
+
+                experiment = experiment_from_text(text, "<experiment shipped to worker>")
+                self.brain = resolve_backend(brain)
+                self.evaluator = Evaluator(experiment, self.brain, lifetimes=lifetimes)
+            except Exception as exc:  # reported by info(), after the version check
+                self.error = f"{type(exc).__name__}: {exc}"
+        return self.info()
 
     def info(self) -> dict:
         """Who this worker is: checked by the driver before any work is sent."""
@@ -99,7 +111,7 @@ class EvaluatorWorker:
 
             out["jax"] = jax.__version__
             out["devices"] = [str(d) for d in jax.devices()]
-        if self.error is None:
+        if self.error is None and self.evaluator is not None:
             from hcce.brain.build_class import build_class
 
             out["build"] = build_class(self.brain)
@@ -108,10 +120,11 @@ class EvaluatorWorker:
     def evaluate(
         self, chunk: Mapping[str, np.ndarray], key_data: np.ndarray, impl: str | None
     ) -> dict:
-        if self.error is not None:
-            raise RuntimeError(self.error)
+        if self.error is not None or self.evaluator is None:
+            raise RuntimeError(self.error or "the evaluator was not started")
         out = self.evaluator(chunk, decode_key(key_data, impl))
         return {t: {m: np.asarray(v) for m, v in ms.items()} for t, ms in out.items()}
 
-    def pid(self) -> int:
-        return os.getpid()
+    def pid(self) -> dict:
+        """The process, up (answers as soon as the actor exists)."""
+        return {"pid": os.getpid(), "node": socket.gethostname()}

@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
 
 from .errors import fail
@@ -33,8 +34,9 @@ def fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
-def write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (see module docstring)."""
+def write_bytes(path: Path, data: bytes, before_rename: Callable[[], None] | None = None) -> None:
+    """Write ``data`` to ``path`` atomically (see module docstring); ``before_rename`` is
+    called with the temp file complete and not yet renamed (a kill point, :mod:`hcce.faults`)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}{TMP_MARK}{os.getpid()}.{secrets.token_hex(4)}")
     try:
@@ -42,12 +44,32 @@ def write_bytes(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        if before_rename is not None:
+            before_rename()
         os.replace(tmp, path)
     except OSError as e:
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise fail(path, f"cannot write ({e.strerror or e})") from e
     fsync_dir(path.parent)
+
+
+def check_writable(directory: Path) -> None:
+    """Refuse, naming ``directory``, a place where this process cannot create files (created
+    if missing). Tried by creating one: permission bits say nothing for root or on a
+    read-only mount."""
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise fail(directory, f"cannot create directory ({e.strerror or e})") from e
+    probe = directory / f".probe{TMP_MARK}{os.getpid()}.{secrets.token_hex(4)}"
+    try:
+        with open(probe, "xb"):
+            pass
+        probe.unlink()
+    except OSError as e:
+        raise fail(directory, f"is not writable ({e.strerror or e})") from e
 
 
 def write_text(path: Path, text: str) -> None:

@@ -26,6 +26,7 @@ from typing import NoReturn
 
 import numpy as np
 
+from .. import faults
 from . import atomic, npzio
 from .errors import StoreError, fail
 from .provenance import now, provenance
@@ -142,6 +143,7 @@ def save_champion(
         json_path.unlink()
     data = npzio.to_bytes(arrays)
     atomic.write_bytes(npz, data)
+    faults.point("champion")
     record.update(file=npz.name, size=len(data), sha256=atomic.sha256(data))
     record["arrays"] = npzio.describe(arrays)
     atomic.write_json(json_path, atomic.seal(record))

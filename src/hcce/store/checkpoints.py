@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import faults
 from . import atomic, npzio
 from .errors import StoreError, fail
 from .provenance import provenance
@@ -115,7 +116,8 @@ class Checkpoints:
             rec.unlink()
             atomic.fsync_dir(self.directory)
         data = npzio.to_bytes(arrays)
-        atomic.write_bytes(npz, data)
+        atomic.write_bytes(npz, data, before_rename=lambda: faults.point("npz-temp", epoch))
+        faults.point("npz-record", epoch)
         record = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,

@@ -9,9 +9,11 @@
 
 Per epoch it appends the engine's log to the metrics database, then checkpoints the whole
 ecosystem (:func:`hcce.coevo.to_data`) as checkpoint ``state.epoch`` (= epochs completed, so
-``epoch_000003`` is the state after metrics epochs 0, 1, 2). Resuming loads the newest
-checkpoint (refusing a damaged one), drops metrics of later epochs and goes on; since the RNG
-state is ``(seed, epoch)``, the result equals an uninterrupted run bit for bit.
+``epoch_000003`` is the state after metrics epochs 0, 1, 2); the checkpoint's record keeps a
+copy of its epoch's metrics rows. Resuming loads the newest checkpoint (refusing a damaged one),
+drops metrics of later epochs, rebuilds from those copies any earlier epoch the database lost
+(refusing when a copy is gone with a pruned checkpoint) and goes on; since the RNG state is
+``(seed, epoch)``, the result equals an uninterrupted run bit for bit.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from .. import faults
 from .champion import save_champion
 from .errors import fail
 from .rundir import RunDir
@@ -31,12 +34,80 @@ if TYPE_CHECKING:  # the engine imports JAX; importing the store must not (docs/
 OnEpoch = Callable[["coevo.EcoState", dict], None]
 
 
-def save_state(run: RunDir, engine: coevo.Engine, state: coevo.EcoState) -> Path:
-    """Checkpoint ``state`` as epoch ``state.epoch``."""
+def save_state(
+    run: RunDir, engine: coevo.Engine, state: coevo.EcoState, metrics: Mapping | None = None
+) -> Path:
+    """Checkpoint ``state`` as epoch ``state.epoch``; ``metrics``: the epoch's metrics rows
+    (:func:`metrics_copy`), kept in the record so a lost database can be rebuilt."""
     from .. import coevo
 
     arrays, meta = coevo.to_data(engine.hierarchy, state)
+    if metrics is not None:
+        meta = {**meta, METRICS_COPY: dict(metrics)}
     return run.save_checkpoint(state.epoch, arrays, meta)
+
+
+METRICS_COPY = "metrics"
+
+
+def _plain(obj: object) -> object:
+    """JSON-safe: NaN (stored as NULL in the database anyway) becomes null."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, float | int) and not isinstance(obj, bool):
+        return None if obj != obj else obj
+    if hasattr(obj, "item"):  # numpy scalars
+        return _plain(obj.item())
+    return obj
+
+
+def metrics_copy(species: Mapping, measures: Mapping, values: Mapping, wall_time: float) -> dict:
+    """One epoch's :meth:`Metrics.append` arguments as plain JSON."""
+    return _plain(
+        {"species": species, "measures": measures, "values": {**values, "wall_time": wall_time}}
+    )  # type: ignore[return-value]
+
+
+def restore_metrics(run: RunDir, epochs_done: int) -> list[int]:
+    """Rebuild the metrics of epochs ``0 .. epochs_done - 1`` the database lacks (deleted,
+    emptied) from the copies in their checkpoints' records; returns the epochs rebuilt.
+    Refuses, changing nothing, when a lost epoch's checkpoint (or its copy) is gone."""
+    metrics = run.metrics()
+    have = set(metrics.epochs()["epoch"].tolist())
+    lost = [e for e in range(epochs_done) if e not in have]
+    copies, gone = {}, []
+    available = set(run.checkpoints.epochs())
+    for e in lost:
+        copy = None
+        if e + 1 in available:
+            copy = run.checkpoints.read_record(e + 1).get("meta", {}).get(METRICS_COPY)
+        if copy is None:
+            gone.append(e)
+        else:
+            copies[e] = copy
+    if gone:
+        raise fail(
+            metrics.path,
+            f"the metrics of {_spans(gone)} of the {epochs_done} complete epochs are missing "
+            "and cannot be rebuilt (their checkpoints are pruned or hold no copy); refusing "
+            "to go on with a partial record: restore the file",
+        )
+    for e, copy in copies.items():
+        values = dict(copy.get("values", {}))
+        metrics.append(e, copy.get("species", {}), copy.get("measures", {}), **values)
+    return sorted(copies)
+
+
+def _spans(epochs: list[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"epochs 0-2, 5"``."""
+    parts, start = [], epochs[0]
+    for a, b in zip(epochs, [*epochs[1:], None], strict=True):
+        if b != a + 1:
+            parts.append(f"{start}" if start == a else f"{start}-{a}")
+            start = b
+    return ("epoch " if len(epochs) == 1 else "epochs ") + ", ".join(parts)
 
 
 def load_state(
@@ -88,7 +159,8 @@ def record_epoch(
     and a resume re-runs (and upserts) any epoch whose metrics outlived its checkpoint."""
     species, measures, values = log_rows(log)
     run.metrics().append(int(log["epoch"]), species, measures, wall_time=wall_time, **values)
-    save_state(run, engine, state)
+    faults.point("metrics", state.epoch)
+    save_state(run, engine, state, metrics_copy(species, measures, values, wall_time))
 
 
 def evolve(
@@ -110,7 +182,12 @@ def evolve(
     if state is None:
         state = coevo.init(engine, run.seed)
     run.metrics().truncate_after(state.epoch - 1)
+    restore_metrics(run, state.epoch)
+    first = True
     while state.epoch < n_epochs and not (stop is not None and stop(state)):
+        if first:  # the first epoch of a process is where its evaluator compiles
+            faults.point("compile")
+            first = False
         t0 = time.perf_counter()
         state, log = coevo.epoch(engine, state, evaluate)
         record_epoch(run, engine, state, log, time.perf_counter() - t0)

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
+from .. import faults
+from . import atomic, runinfo
 from .checkpoints import Checkpoint, Checkpoints, KeepPolicy
 from .errors import StoreError, fail
 from .metrics import Metrics
@@ -81,6 +82,25 @@ def _is_run(path: Path) -> bool:
     return (path / RUN_JSON).is_file()
 
 
+def _lock_holder(path: Path) -> int | str | None:
+    """The PID holding ``path``'s run lock (``"unknown"`` where it wrote none); None when no
+    process holds it. The kernel drops a flock when its process dies, so this is never stale."""
+    lock = path / LOCK
+    if fcntl is None or not lock.exists():
+        return None
+    try:
+        with open(lock, "rb") as f:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                text = f.read(32).decode(errors="replace").strip()
+                return int(text) if text.isdigit() else "unknown"
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    except OSError:
+        pass
+    return None
+
+
 class RunDir:
     """An open run directory. Use :meth:`create`, :meth:`open` or :meth:`resume`."""
 
@@ -125,6 +145,9 @@ class RunDir:
                     " output directory)",
                 )
             if not resume:
+                holder = _lock_holder(path)
+                if holder is not None:
+                    raise fail(path, f"run is in use by process {holder} (its lock is held)")
                 raise fail(
                     path,
                     "holds an unfinished run; resume it (--resume) or choose "
@@ -163,6 +186,7 @@ class RunDir:
             "backend": dict(backend or {}),
             "meta": dict(meta or {}),
             "resumes": [],
+            "config_sha256": runinfo.config_identity(config_text),
         }
         atomic.dumps(info, path / RUN_JSON)  # refuse un-JSON-able meta before writing
         try:
@@ -176,6 +200,7 @@ class RunDir:
                 raise fail(path, "another process started a run here meanwhile; refusing")
             atomic.sweep_temp_files(path)
             atomic.write_text(path / CONFIG, config_text)
+            faults.point("run-json")
             atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
         except BaseException:
             run.close()
@@ -229,6 +254,9 @@ class RunDir:
             # the build its epochs last ran on (resumes are not copied)
             "backend": {**(src.info.get("backend") or {}), "build": src.build},
             "resumes": [],
+            "config_sha256": runinfo.config_identity(
+                src.config_text if config_text is None else config_text
+            ),
             "forked_from": {
                 "path": str(src.path.resolve()),
                 "epoch": latest,
@@ -239,15 +267,7 @@ class RunDir:
         atomic.write_json(path / RUN_JSON, info)  # last: from now on it is a run
 
     def _locked_by_other(self) -> bool:
-        if fcntl is None or not (self.path / LOCK).exists():
-            return False
-        with open(self.path / LOCK, "rb") as f:
-            try:
-                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                return True
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-        return False
+        return _lock_holder(self.path) is not None
 
     @staticmethod
     def exists(path: str | Path) -> bool:
@@ -284,6 +304,7 @@ class RunDir:
         self.info = info = self._read_info(self.path)
         if info.get("status") == "finished":
             raise fail(self.path, "holds a finished run; there is nothing to resume")
+        self.check_config_identity()
         atomic.sweep_temp_files(self.path)
         atomic.sweep_temp_files(self.checkpoints.directory)
         latest = self.checkpoints.epochs()
@@ -301,11 +322,33 @@ class RunDir:
         info["format_version"] = FORMAT_VERSION
         self._write_info()
 
+    def check_config_identity(self) -> None:
+        """Refuse a config.toml edited since the run started (runs recorded before the
+        identity was kept are not checked)."""
+        recorded = self.info.get("config_sha256")
+        if recorded is None:
+            return
+        text = self.config_text
+        _check_toml(text, str(self.path / CONFIG))
+        if runinfo.config_identity(text) != recorded:
+            raise fail(
+                self.path / CONFIG,
+                "was changed since the run started (its settings no longer match run.json's "
+                "config_sha256); a run goes on under the config it started with: restore it, "
+                "or continue a copy in a new directory with the changed settings",
+            )
+
     @staticmethod
     def _read_info(path: Path) -> dict:
         if not path.is_dir():
             raise fail(path, "no such run directory")
         if not _is_run(path):
+            if (path / CONFIG).is_file() or (path / LOCK).exists():
+                raise fail(
+                    path,
+                    f"the run never started (stopped before its {RUN_JSON} was written; nothing "
+                    "of it was kept): start it again in this directory",
+                )
             raise fail(path, f"not an hcce run directory (no {RUN_JSON})")
         info = atomic.read_json(path / RUN_JSON, "run record")
         if info.get("format") != FORMAT:
@@ -316,7 +359,7 @@ class RunDir:
                 f"run format version {info.get('format_version')!r}, this hcce reads "
                 f"versions {', '.join(map(str, READABLE_VERSIONS))}",
             )
-        return info
+        return runinfo.check(info, path / RUN_JSON)
 
     def _acquire(self) -> None:
         try:
@@ -328,7 +371,12 @@ class RunDir:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as e:
                 os.close(fd)
-                raise fail(self.path, "run is in use by another process (its lock is held)") from e
+                holder = _lock_holder(self.path)
+                who = f"process {holder}" if holder is not None else "another process"
+                raise fail(self.path, f"run is in use by {who} (its lock is held)") from e
+            # who holds it, for the message another process gets (not part of the lock)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._lock_fd = fd
 
     def close(self) -> None:
@@ -444,6 +492,7 @@ class RunDir:
             **dict(summary or {}),
         }
         atomic.write_json(self.path / SUMMARY, body)
+        faults.point("finish")
         self.info = {**self.info, "status": "finished", "finished": now()}
         self._write_info()
         self.close()

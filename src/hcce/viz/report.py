@@ -22,7 +22,7 @@ import numpy as np
 from hcce import store
 from hcce.brain.build_class import describe as describe_build
 from hcce.errors import HcceError
-from hcce.store import latest_build
+from hcce.store import atomic, latest_build
 from hcce.viz import html as h
 
 TASKS = ("os", "ss")  # the paper's Figs. 5-6
@@ -386,12 +386,10 @@ def write_report(
     on_note: Callable[[str], None] | None = None,
 ) -> Path:
     """Write the report of ``run_dir`` (default ``RUN/report.html``); returns its path."""
-    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend)
     out = Path(out_html) if out_html is not None else Path(run_dir) / "report.html"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(out)
+    atomic.check_writable(out.parent)  # a read-only run directory: one line, before the work
+    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend)
+    atomic.write_text(out, text)
     for n in notes:
         if on_note is not None:
             on_note(n)

@@ -17,6 +17,7 @@ from hcce.world.config import MazeConfig, RobotConfig, SensorConfig, WorldConfig
 from hcce.world.env import (
     DEFAULT_CONFIG,
     N_OBS,
+    ActionError,
     EnvState,
     observe,
     reset,
@@ -74,6 +75,7 @@ __all__ = [
     "SAMPLE",
     "SS",
     "STRATEGIES",
+    "ActionError",
     "EnvParams",
     "EnvState",
     "MazeConfig",

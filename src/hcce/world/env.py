@@ -22,7 +22,9 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from hcce.errors import HcceError
 from hcce.world import protocol as P
 from hcce.world.config import WorldConfig
 from hcce.world.maze import build_maze
@@ -178,6 +180,7 @@ def step_noisy(
     """:func:`step` with the next observation's noise ``[24]`` given (the noise
     :func:`observation_noise` draws from the step key), so a rollout can draw a whole
     lifetime's noise in one batched call instead of once per step."""
+    check_action(action)
     geo = _geometry(config)
     cue, strategy, correct = _pair_values(state, params)
     phase = state.phase
@@ -287,6 +290,25 @@ def reset_batch(
 ) -> tuple[jax.Array, EnvState]:
     """:func:`reset` for B robots: ``params`` with a leading B axis; one key or B keys."""
     return jax.vmap(lambda k, p: reset(k, p, config), in_axes=(_key_axis(key), 0))(key, params)
+
+
+class ActionError(HcceError, ValueError):
+    """An action that is not one robot's two real wheel speeds."""
+
+
+def check_action(action: object) -> None:
+    """One robot's action is two real wheel speeds ``[2]`` (checked at trace time: shapes
+    are static, so a jitted step pays nothing)."""
+    shape = getattr(action, "shape", None)
+    dtype = getattr(action, "dtype", None)
+    if shape is None:
+        shape, dtype = np.shape(action), np.asarray(action).dtype
+    if tuple(shape) != (2,):
+        raise ActionError(
+            f"action must be two wheel speeds (m/s), shape (2,), got shape {tuple(shape)}"
+        )
+    if np.dtype(dtype).kind not in "biuf":
+        raise ActionError(f"action must be real wheel speeds (m/s), got dtype {dtype}")
 
 
 def step_batch(
