@@ -17,12 +17,45 @@ import typer
 from rich.console import Console
 from rich.table import Table
 from rich.tree import Tree
+from typer.core import TyperGroup
 
 from hcce import __version__
 from hcce.errors import HcceError
 from hcce.xla_setup import configure_host_devices
 
+# click's error classes, as whichever click Typer runs on (its own copy in recent versions)
+_USAGE_ERROR = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+_CLICK_ERROR = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
+class _OneLineUsageErrors(TyperGroup):
+    """A wrong argument or option (click's usage errors) as one line on stderr, exit code 2,
+    like every other input error, instead of a usage panel."""
+
+    def main(self, *args, standalone_mode: bool = True, **kwargs):
+        if not standalone_mode:
+            return super().main(*args, standalone_mode=False, **kwargs)
+        try:
+            code = super().main(*args, standalone_mode=False, **kwargs)
+        except _USAGE_ERROR as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "hcce"
+            where = " ".join(["hcce", *where.split()[1:]])  # the program as the user calls it
+            hint = f" (see {where} --help)"
+            errors.print(f"[red]error:[/] {rich.markup.escape(where)}: "
+                         f"{rich.markup.escape(exc.format_message())}{hint}",
+                         highlight=False, soft_wrap=True)  # fmt: skip
+            sys.exit(2)
+        except typer.Abort:
+            errors.print("aborted", highlight=False)
+            sys.exit(130)
+        except _CLICK_ERROR as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -54,10 +87,16 @@ def friendly(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from hcce.experiments.runner import OtherBuild
+        from hcce.experiments.runner import Interrupted, OtherBuild
 
         try:
             return fn(*args, **kwargs)
+        except Interrupted as exc:
+            errors.print(f"interrupted: {rich.markup.escape(str(exc.out))} keeps its "
+                         f"{exc.epochs} complete epochs; go on with: hcce resume "
+                         f"{rich.markup.escape(str(exc.out))}", highlight=False,
+                         soft_wrap=True)  # fmt: skip
+            raise typer.Exit(130) from None
         except OtherBuild as exc:
             raise _fail(f"{exc}; --allow-other-build goes on anyway (recorded)") from None
         except (HcceError, FileNotFoundError, PermissionError) as exc:
@@ -92,6 +131,14 @@ def _writable(file: Path | None, option: str, *, directory: bool = False) -> Non
         check_writable(where)
     except StoreError as e:
         raise HcceError(f"{option} {file}: {e}; write it elsewhere") from None
+
+
+def _needs_plot(option: str) -> None:
+    """An option that draws needs the ``plot`` extra: say so before any work."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        raise HcceError(f"{option} draws with matplotlib, not installed: pip install 'hcce[plot]'")
 
 
 def _sources(items: list[str]) -> dict[str, str]:
@@ -180,6 +227,11 @@ def bench(
         module.run(quick=quick, console=console)
 
 
+# assembly-steps/s of the native kernel on 2 CPU cores, stage-2 model (docs/performance.md):
+# the rate validate's wall-time estimate assumes
+ESTIMATE_RATE = 200_000
+
+
 @app.command()
 @friendly
 def validate(
@@ -190,10 +242,11 @@ def validate(
     resolved: bool = typer.Option(False, help="print the resolved experiment as TOML"),
 ) -> None:
     """Check an experiment file; print its species tree and the evaluation budget per epoch."""
-    from hcce.experiments.runner import resolve_experiment
+    from hcce.experiments.runner import check_experiment, resolve_experiment
     from hcce.experiments.summary import epoch_budget, species_tree
 
     exp = resolve_experiment(experiment, sets)
+    check_experiment(exp)  # what hcce run checks before it starts, but the source runs
     if resolved:
         print(exp.text, end="")
         return
@@ -216,6 +269,10 @@ def validate(
     for key, value in budget.items():
         console.print(f"  {key.replace('_', ' ')}: {value:,}")
     console.print(f"  tasks: {', '.join(exp.tasks)}; epochs: {exp.epochs}; seed: {exp.seed}")
+    minutes = budget["max_assembly_steps"] * exp.epochs / ESTIMATE_RATE / 60
+    console.print(f"  estimated wall time: at most ~{minutes:,.0f} min at {ESTIMATE_RATE:,} "
+                  "assembly-steps/s (2 cores, native kernel; repeated assemblies make it "
+                  "shorter, docs/performance.md)")  # fmt: skip
 
 
 @app.command()
@@ -330,7 +387,8 @@ def resume(
     meta = rundir.info.get("meta", {})
     epochs = epochs or int(meta.get("epochs", 0)) or None
     sources = {**meta.get("source_dirs", {}), **_sources(source)}
-    with EpochProgress(console, rundir.name, epochs or 0) as progress:
+    done = rundir.latest_checkpoint() or 0
+    with EpochProgress(console, rundir.name, epochs or 0, start=done) as progress:
         champion = run_experiment(
             config, run_dir, seed=rundir.seed, epochs=epochs, resume=True, sources=sources,
             evaluation=backend, address=address, workers=workers,
@@ -371,6 +429,8 @@ def replay(
 
     _writable(trace, "--trace")
     _writable(figure, "--figure")
+    if figure:
+        _needs_plot("--figure")
     champ = rp.with_sets(rp.load(champion), sets)
     if trials is not None:
         champ = rp.with_trials(champ, trials)
@@ -550,6 +610,7 @@ def inspect(
 
 
 study_app = typer.Typer(
+    cls=_OneLineUsageErrors,
     no_args_is_help=True,
     help="Studies: a chain of stages over many seeds, success as rates (docs/studies.md).",
 )

@@ -57,7 +57,16 @@ def secondary_for(decl: SpeciesDecl) -> dict | None:
         return decl.secondary
     if not decl.fitness:
         return None
-    return {task: [floored(expr), "progress"] for task, expr in decl.fitness.items()}
+    out = {}
+    for task, expr in decl.fitness.items():
+        try:
+            out[task] = [floored(expr), "progress"]
+        except SyntaxError as exc:
+            raise ExperimentError(
+                f"species {decl.name!r}, task {task!r}: fitness expression {expr!r} does not "
+                f"parse ({exc.msg})"
+            ) from None
+    return out
 
 
 def subtree(decls: Mapping[str, SpeciesDecl], name: str) -> list[str]:

@@ -13,6 +13,7 @@ is that individual and a seeded one starts as copies of it (``hcce run redesign-
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -158,6 +159,25 @@ def evaluation_chunk(exp: Experiment, evaluator: Evaluator, budget: int | None) 
     return chunk_for_memory(chunk, evaluator.memory_bytes, budget, cap)
 
 
+def check_experiment(exp: Experiment) -> coevo.Engine:
+    """The checks of :func:`prepare` that need no source run and compile nothing (``hcce
+    validate``): the hierarchy, sizes, operators, fitness and secondary expressions against
+    the measures the evaluator gives. Seeded and frozen species are taken as random here."""
+    plain = dataclasses.replace(
+        exp,
+        species=tuple(
+            dataclasses.replace(d, seed_run=None, frozen=None, from_run=None, size=d.size or 1)
+            for d in exp.species
+        ),
+    )
+    try:
+        return coevo.make_engine(
+            build_species(plain, {}), engine_config(plain, measure_names(plain))
+        )
+    except coevo.CoevoError as exc:
+        raise ExperimentError(f"{exp.source}: {exc}") from None
+
+
 def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = None) -> Setup:
     """Engine and in-process evaluator of ``exp``; ``brain``: the brain step (auto, jax,
     native; default the experiment's ``[evaluation] backend``)."""
@@ -175,6 +195,15 @@ def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = 
 
 OnEpoch = Callable[[coevo.EcoState, dict], None]
 Stop = Callable[[coevo.EcoState, coevo.Engine, Callable], bool]
+
+
+class Interrupted(Exception):
+    """The user stopped a run (Ctrl-C): ``out`` keeps its ``epochs`` complete epochs and is
+    marked interrupted in its run.json."""
+
+    def __init__(self, out: Path, epochs: int) -> None:
+        super().__init__(f"{out}: interrupted; its {epochs} complete epochs are kept")
+        self.out, self.epochs = out, epochs
 
 
 class OtherBuild(ExperimentError):
@@ -241,11 +270,13 @@ def run_experiment(
     checkpoints survive (default all)."""
     exp = resolve_experiment(name_or_path, sets)
     out = Path(out)
+    seed = exp.seed if seed is None else seed
+    # a finished, busy or foreign output directory is refused before any work
+    store.RunDir.check_target(out, exp.text, seed, resume=resume)
     loaded = resolve_sources(exp, out, sources or {})
     setup = prepare(exp, loaded, brain)
     # Which species each source run holds: tells a seeded CG's new members from seeded ones.
     present = {name: sorted(src.populations) for name, src in loaded.items()}
-    seed = exp.seed if seed is None else seed
     n_epochs = exp.epochs if epochs is None else epochs
     meta = {
         "command": command,
@@ -284,7 +315,13 @@ def run_experiment(
         if resume and (run.info.get("meta") or {}).get("epochs") != n_epochs:
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
         halt = None if stop is None else (lambda st: stop(st, setup.engine, evaluate))
-        state = store.evolve(run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch, stop=halt)
+        try:
+            state = store.evolve(
+                run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch, stop=halt
+            )
+        except KeyboardInterrupt:
+            run.mark_interrupted()
+            raise Interrupted(out, run.latest_checkpoint() or 0) from None
         champion = coevo.select_champion(setup.engine, state, evaluate)
         path = store.save_coevo_champion(
             run,

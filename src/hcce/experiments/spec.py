@@ -28,6 +28,7 @@ Errors name the file, the line and what is wrong.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from hcce.brain.model import ModelFileError, model_from_dict, parse_toml, where
 from hcce.coevo.spec import Operators
 from hcce.errors import HcceError
 from hcce.neural.spec import NetworkSpec
-from hcce.world.config import WorldConfig
+from hcce.world.config import MazeConfig, RobotConfig, SensorConfig, WorldConfig
 from hcce.world.protocol import strategy_id
 
 FORMAT_VERSION = 1
@@ -45,7 +46,8 @@ TOP_KEYS = {
     "evaluation", "tasks", "measures", "ps", "species",
 }  # fmt: skip
 SPECIES_KEYS = {"members", "size", "fitness", "secondary", "operators", "seed", "frozen", "from"}
-WORLD_KEYS = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps"}
+WORLD_PARTS = {"maze": MazeConfig, "robot": RobotConfig, "sensors": SensorConfig}
+WORLD_KEYS = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps", *WORLD_PARTS}
 EVAL_KEYS = {
     "coverage", "chunk_size", "backend", "champion_candidates", "champion_lifetimes",
     "lifetimes",
@@ -130,6 +132,16 @@ def check_keys(data: dict, source: str, text, layer: bool = False) -> None:
             if key not in allowed:
                 raise _fail(source, text, key, f"unknown {what} {key!r} "
                             f"(allowed: {_names(allowed)})")  # fmt: skip
+    world = data.get("world") if isinstance(data.get("world"), dict) else {}
+    for part, config in WORLD_PARTS.items():
+        sub = world.get(part, {})
+        if not isinstance(sub, dict):
+            raise _fail(source, text, part, f"[world.{part}] must be a table")
+        fields = {f.name for f in dataclasses.fields(config)}
+        for key in sub:
+            if key not in fields:
+                raise _fail(source, text, key, f"unknown [world.{part}] setting {key!r} "
+                            f"(allowed: {_names(fields)})")  # fmt: skip
     measures = data.get("measures", {})
     for key in measures if isinstance(measures, dict) else ():
         if key not in MEASURE_KEYS:
@@ -182,13 +194,44 @@ def _world(table: Any, source: str, text: str) -> WorldConfig:
     if not isinstance(table, dict):
         raise ExperimentError(f"{source}: [world] must be a table")
     try:
-        return WorldConfig(**table)
+        parts = {part: WORLD_PARTS[part](**table[part]) for part in WORLD_PARTS if part in table}
+        return WorldConfig(**{**table, **parts})
     except (TypeError, ValueError) as exc:
-        raise _fail(source, text, "[world]", str(exc)) from None
+        # the dataclass names ("MazeConfig.stem_length") as the file spells them
+        message = str(exc).replace("WorldConfig.", "[world] ")
+        for part, config in WORLD_PARTS.items():
+            message = message.replace(f"{config.__name__}.", f"[world.{part}] ")
+        named = re.search(r"\] (\w+)", message)  # locate the setting itself where it was set
+        raise _fail(source, text, named.group(1) if named else "[world]", message) from None
+
+
+BRAIN_STEPS = ("auto", "jax", "native")
+
+
+def _evaluation(table: dict, source: str, text: str) -> Evaluation:
+    """``[evaluation]``, each value checked (coverage and the champion's numbers again by the
+    engine): one line naming the key."""
+    for key in ("chunk_size", "champion_candidates", "champion_lifetimes", "lifetimes"):
+        value = table.get(key, 1)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise _fail(
+                source, text, key, f"[evaluation] {key} must be an integer >= 1, got {value!r}"
+            )
+    for key, allowed in (("backend", BRAIN_STEPS), ("coverage", ("best", "random", "none"))):
+        value = table.get(key, allowed[0])
+        if value not in allowed:
+            raise _fail(
+                source, text, key,
+                f"[evaluation] {key} must be one of {', '.join(allowed)}, got {value!r}",
+            )  # fmt: skip
+    return Evaluation(**table)
 
 
 def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[SpeciesDecl, ...]:
     ps_defaults = data.get("ps", {})
+    size = ps_defaults.get("size")
+    if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 1):
+        raise _fail(source, text, "[ps]", f"[ps] size must be an integer >= 1, got {size!r}")
     table = data.get("species")
     if not isinstance(table, dict) or not table:
         raise ExperimentError(f"{source}: an experiment needs [species.NAME] tables")
@@ -242,7 +285,36 @@ def _species(data: dict, model: NetworkSpec, source: str, text: str) -> tuple[Sp
                     operators=_operators(ps_defaults.get("operators"), source),
                 )
             )
+    _check_hierarchy(decls, lengths, source, text)
     return tuple(decls)
+
+
+def _check_hierarchy(decls: list[SpeciesDecl], lengths: dict, source: str, text: str) -> None:
+    """What the engine would trip over later, named here: sizes, members that exist, every
+    agent and link of the model evolved by some species."""
+    names = {d.name for d in decls}
+    for d in decls:
+        at = where(source, text, f"species.{d.name}" if "->" not in d.name else d.name)
+        size_ok = isinstance(d.size, int) and not isinstance(d.size, bool) and d.size >= 1
+        if d.frozen is None and d.size is not None and not size_ok:
+            raise ExperimentError(
+                f"{at}: species {d.name!r}: size must be an integer >= 1, got {d.size!r}"
+            )
+        if d.kind == "cg" and d.frozen is None and d.size is None:
+            raise ExperimentError(f"{at}: CG species {d.name!r} needs a size")
+        for member in d.members:
+            if member not in names:
+                raise ExperimentError(
+                    f"{at}: species {d.name!r}: member {member!r} is no species, agent or "
+                    "link of the model"
+                )
+    members = {m for d in decls for m in d.members}
+    for name in lengths:
+        if name not in members:
+            what = "link" if "->" in name else "agent"
+            raise ExperimentError(
+                f"{source}: {what} {name!r} is in no species (add it to a CG's members)"
+            )
 
 
 def experiment_from_text(
@@ -290,7 +362,7 @@ def experiment_from_text(
         tasks=_tasks(data.get("tasks"), world, source, text),
         measures={k: measures.get(k) for k in MEASURE_KEYS},
         species=_species(data, model, source, text),
-        evaluation=Evaluation(**evaluation),
+        evaluation=_evaluation(evaluation, source, text),
         source=source,
         text=shown,
     )

@@ -4,8 +4,9 @@
 
     RUN/
       run.json          format version, hcce version, commit, seed, command, machine, times,
-                        status ("running" | "finished"), backend (with the build class the
-                        run started on), resumes (each with its build class)  (written last)
+                        status ("running" | "interrupted" | "finished"), backend (with the
+                        build class the run started on), resumes (each with its build
+                        class), config identity  (written last)
       config.toml       the resolved experiment config, as given
       checkpoints/      epoch_000001.npz + epoch_000001.json, ...   (:mod:`.checkpoints`)
       metrics.sqlite    per-epoch statistics                         (:mod:`.metrics`)
@@ -135,43 +136,8 @@ class RunDir:
         path = Path(path)
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
             raise StoreError(f"{path}: seed must be an integer, got {seed!r}")
-        _check_toml(config_text, f"{path / CONFIG}")
-        if _is_run(path):
-            info = atomic.read_json(path / RUN_JSON, "run record")
-            if info.get("status") == "finished":
-                raise fail(
-                    path,
-                    "holds a finished run; refusing to overwrite it (choose another"
-                    " output directory)",
-                )
-            if not resume:
-                holder = _lock_holder(path)
-                if holder is not None:
-                    raise fail(path, f"run is in use by process {holder} (its lock is held)")
-                raise fail(
-                    path,
-                    "holds an unfinished run; resume it (--resume) or choose "
-                    "another output directory",
-                )
-            try:
-                old_config = (path / CONFIG).read_text(encoding="utf-8")
-            except OSError as e:
-                raise fail(path / CONFIG, f"cannot read config ({e.strerror or e})") from e
-            if not _same_config(old_config, config_text) or info.get("seed") != int(seed):
-                raise fail(
-                    path,
-                    "holds an unfinished run with a different config or seed; "
-                    "refusing to resume it with this one",
-                )
+        if cls.check_target(path, config_text, seed, resume=resume):
             return cls.resume(path, keep=keep, record=resume_record)
-        if path.exists() and not path.is_dir():
-            raise fail(path, "output path exists and is not a directory")
-        if path.is_dir():
-            leftovers = {p.name for p in path.iterdir()} - _CREATE_LEFTOVERS
-            if any(atomic.TMP_MARK not in n for n in leftovers):
-                raise fail(
-                    path, "directory is not empty and holds no hcce run; refusing to write into it"
-                )
         info = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -206,6 +172,50 @@ class RunDir:
             run.close()
             raise
         return run
+
+    @staticmethod
+    def check_target(path: str | Path, config_text: str, seed: int, *, resume: bool) -> bool:
+        """The refusals of :meth:`create`, checked without writing anything (so a command can
+        ask before it spends time): True when ``path`` holds the unfinished run to resume."""
+        path = Path(path)
+        _check_toml(config_text, f"{path / CONFIG}")
+        if _is_run(path):
+            info = RunDir._read_info(path)
+            if info.get("status") == "finished":
+                raise fail(
+                    path,
+                    "holds a finished run; refusing to overwrite it (choose another"
+                    " output directory)",
+                )
+            if not resume:
+                holder = _lock_holder(path)
+                if holder is not None:
+                    raise fail(path, f"run is in use by process {holder} (its lock is held)")
+                raise fail(
+                    path,
+                    "holds an unfinished run; resume it (--resume) or choose "
+                    "another output directory",
+                )
+            try:
+                old_config = (path / CONFIG).read_text(encoding="utf-8")
+            except OSError as e:
+                raise fail(path / CONFIG, f"cannot read config ({e.strerror or e})") from e
+            if not _same_config(old_config, config_text) or info.get("seed") != int(seed):
+                raise fail(
+                    path,
+                    "holds an unfinished run with a different config or seed; "
+                    "refusing to resume it with this one",
+                )
+            return True
+        if path.exists() and not path.is_dir():
+            raise fail(path, "output path exists and is not a directory")
+        if path.is_dir():
+            leftovers = {p.name for p in path.iterdir()} - _CREATE_LEFTOVERS
+            if any(atomic.TMP_MARK not in n for n in leftovers):
+                raise fail(
+                    path, "directory is not empty and holds no hcce run; refusing to write into it"
+                )
+        return False
 
     @classmethod
     def fork(
@@ -320,6 +330,7 @@ class RunDir:
             },
         ]
         info["format_version"] = FORMAT_VERSION
+        info["status"] = "running"  # an interrupted run goes on
         self._write_info()
 
     def check_config_identity(self) -> None:
@@ -479,6 +490,13 @@ class RunDir:
 
     def load_latest(self) -> Checkpoint | None:
         return self.checkpoints.load_latest()
+
+    def mark_interrupted(self) -> None:
+        """Say in run.json that the run was stopped by its user (Ctrl-C); its complete
+        epochs stay, and a resume sets it running again."""
+        if self.writable and self._lock_fd is not None and self.status == "running":
+            self.info = {**self.info, "status": "interrupted"}
+            self._write_info()
 
     def finish(self, summary: Mapping | None = None) -> None:
         """Write ``summary.json`` and mark the run finished; it can then never be
