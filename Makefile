@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.hcce-installed
+DEMO_STAMP := $(VENV)/.hcce-demo-installed
 
 .PHONY: test demo lint format bench clean
 
@@ -12,6 +13,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# The demo needs the package and matplotlib (figures, report) only, not the dev tools.
+$(DEMO_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[plot]'
+	touch $(DEMO_STAMP)
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check --no-cache src tests benchmarks
 	$(VENV)/bin/ruff format --no-cache --check src tests benchmarks
@@ -19,8 +27,9 @@ lint: $(STAMP)
 test: lint
 	$(PY) -m pytest -n 2 -q
 
-# Stages 0, 1 and 2 at demo size, each seeding the next, then replay figures (runs/demo).
-demo: $(STAMP)
+# Stage 0 at full scale (it learns), stages 1 and 2 at demo size, each seeding the next,
+# then the shipped stage-2 champion on fresh lifetimes, figures and a report (runs/demo).
+demo: $(DEMO_STAMP)
 	$(VENV)/bin/hcce demo --out runs/demo
 
 format: $(STAMP)

@@ -538,11 +538,16 @@ def criteria(
 @app.command()
 @friendly
 def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three runs")) -> None:
-    """Stages 0, 1 and 2 at demo size, each seeding the next, then a replay figure."""
+    """Stage 0 at full scale (it learns), stages 1 and 2 at demo size, each seeding the next,
+    then the shipped stage-2 champion on fresh lifetimes and the report of the stage-0 run."""
+    from hcce.experiments import demo as demos
     from hcce.experiments import replay as rp
-    from hcce.experiments.demo import demo as run_demo
     from hcce.progress import EpochProgress
+    from hcce.viz.report import write_report
     from hcce.viz.trials import trial_figure
+
+    _writable(out, "--out", directory=True)
+    _needs_plot("hcce demo")
 
     def progress_for(name: str):
         holder = {}
@@ -552,21 +557,29 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
 
         return on_epoch
 
-    champions = run_demo(out, progress_for, say=console.print)
-    champ = rp.load(str(champions["demo-redesign"]))
+    champions = demos.demo(out, progress_for, say=console.print)
+    motor_dir = champions["demo-motor"].parent
+    first, best, epochs = demos.fitness_rise(motor_dir)
+    console.print(f"[bold]demo-motor[/] (stage 0, full scale): best fitness {first:.2f} -> "
+                  f"{best:.2f} in {epochs} epochs (every epoch in "
+                  f"{motor_dir / 'metrics.sqlite'})", highlight=False)  # fmt: skip
+    console.print(demos.DEMO_SIZE, highlight=False)
+    console.print(f"shipped stage-2 champion {demos.SHIPPED}, {demos.LIFETIMES} fresh lifetimes "
+                  f"per strategy, T = {demos.SHIPPED_TRIALS}:")  # fmt: skip
     figures = []
-    for task in ("os", "ss"):
-        result = rp.replay(champ, task, lifetimes=10)
-        path = out / f"demo-redesign-{task}.png"
-        trial_figure(result, champ.experiment.world).savefig(path, dpi=110)
+    for task, result in demos.shipped_replays().items():
+        per_trial = "  ".join(f"{p:.0%}" for p in result.trial_correct.mean(0))
+        later = result.trial_correct[:, 2:].all(1)
+        console.print(f"  {task.upper()} rewards: trial 1..{len(result.trial_correct[0])} correct "
+                      f"in {per_trial} of lifetimes; every trial from the third on correct in "
+                      f"{int(later.sum())}/{len(later)}", highlight=False)  # fmt: skip
+        path = out / f"{demos.SHIPPED}-{task}.png"
+        world = rp.with_trials(rp.load(demos.SHIPPED), demos.SHIPPED_TRIALS).experiment.world
+        trial_figure(result, world).savefig(path, dpi=110)
         figures.append(path)
-        rate = result.trial_correct.mean()
-        console.print(f"{task.upper()} rewards: {rate:.0%} of trials correct over 10 lifetimes")
     console.print(f"runs in {out}: {', '.join(champions)}")
     console.print(f"figures: {', '.join(map(str, figures))}")
-    from hcce.viz.report import write_report
-
-    report_path = write_report(champions["demo-redesign"].parent)
+    report_path = write_report(motor_dir)
     console.print(f"report: {report_path}")
 
 

@@ -178,23 +178,36 @@ def test_cli_refuses_what_is_no_run(tmp_path: Path) -> None:
     assert "Traceback" not in result.output
 
 
-def test_demo_ends_with_the_report_of_its_redesign_run(
+def test_demo_shows_the_rise_the_shipped_champion_and_the_report(
     runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """`hcce demo` (its three runs stood in for by the tiny redesign) writes and names it."""
+    """`hcce demo` (its three runs stood in for by a tiny run): the stage-0 run's fitness
+    rise as its metrics hold it, the shipped stage-2 champion's per-trial success on fresh
+    lifetimes with its figures, what demo size cannot reach, and the stage-0 run's report."""
     import hcce.experiments.demo as demo_module
 
-    redesign = _copy(runs, "v2", tmp_path)
+    motor = _copy(runs, "v2", tmp_path)
 
     def stand_in(out: Path, on_epoch=None, say=print) -> dict[str, Path]:
         out.mkdir(parents=True, exist_ok=True)
-        return {"demo-redesign": redesign / "champion.npz"}
+        return {"demo-motor": motor / "champion.npz"}
 
     monkeypatch.setattr(demo_module, "demo", stand_in)
+    monkeypatch.setattr(demo_module, "LIFETIMES", 2)
     result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
-    assert f"report: {redesign / 'report.html'}" in result.output.replace("\n", "")
-    assert 'data-species="H"' in (redesign / "report.html").read_text()
+    text = " ".join(result.output.split())
+    with store.RunDir.open(motor) as run:
+        best = run.metrics().epochs()["best_score"]
+    assert f"best fitness {best[0]:.2f} -> {max(best):.2f} in {len(best)} epochs" in text
+    assert "far too small to learn" in text
+    for task in ("OS", "SS"):
+        assert f"{task} rewards: trial 1..6 correct in" in text
+        assert "every trial from the third on correct in" in text
+    for task in ("os", "ss"):
+        assert (tmp_path / "out" / f"redesign-pm-t12-{task}.png").stat().st_size > 10_000
+    assert f"report: {motor / 'report.html'}" in text
+    assert 'data-species="H"' in (motor / "report.html").read_text()
 
 
 def test_cli_report_writes_the_evolution_figures(runs: Path, tmp_path: Path) -> None:
