@@ -21,7 +21,7 @@ from typer.core import TyperGroup
 
 from hcce import __version__
 from hcce.errors import HcceError
-from hcce.xla_setup import configure_host_devices
+from hcce.xla_setup import configure_cli_compilation_cache, configure_host_devices
 
 # click's error classes, as whichever click Typer runs on (its own copy in recent versions)
 _USAGE_ERROR = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
@@ -704,6 +704,7 @@ def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
 
 def main() -> None:
     configure_host_devices(2)
+    configure_cli_compilation_cache()
     app()
 
 

@@ -29,6 +29,38 @@ def configure_host_devices(count: int) -> None:
     os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={count}".strip()
 
 
+CACHE_ENV = "HCCE_JAX_CACHE"
+
+
+def default_compilation_cache() -> str | None:
+    """Where the CLI keeps compiled XLA executables: ``HCCE_JAX_CACHE`` (``off`` for none),
+    else ``$XDG_CACHE_HOME/hcce/jax/<ISA>`` (``~/.cache`` by default). One folder per
+    instruction set XLA compiles for, so a home shared by an AVX2-only and an AVX-512
+    machine never loads the other's code."""
+    given = os.environ.get(CACHE_ENV, "")
+    if given.lower() in ("off", "0", "none"):
+        return None
+    if given:
+        return given
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "hcce", "jax", xla_isa())
+
+
+def configure_cli_compilation_cache() -> None:
+    """The persistent compile cache for a CLI process, set through JAX's environment
+    variables before JAX is imported (so ``hcce list`` does not import it); a cache the user
+    chose (``JAX_COMPILATION_CACHE_DIR``) wins. Saves the ~30 s a command would spend
+    compiling the same rollout again."""
+    if "jax" in sys.modules or "JAX_COMPILATION_CACHE_DIR" in os.environ:
+        return
+    path = default_compilation_cache()
+    if path is None:
+        return
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = path
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
+
 def configure_compilation_cache(path: str) -> None:
     """Persist compiled XLA executables under ``path`` (saves JAX compile time across runs)."""
     import jax
