@@ -637,9 +637,13 @@ def study_run(
     out: Path = typer.Option(None, help="study directory (default studies/NAME)"),
     seed: list[int] = typer.Option([], help="run only this seed (repeatable)"),
     stage: list[str] = typer.Option([], help="run only this stage (repeatable)"),
+    backend: str = typer.Option("local", help="local (seeds one after another) or ray"),
+    address: str = typer.Option(None, help="ray: auto or HOST:PORT to join (default: start one)"),
+    cpus_per_seed: int = typer.Option(None, min=1, help="ray: CPUs per seed's task"),
 ) -> None:
     """Run a study, or go on with it where it stopped: every seed's chain of stages, each
-    stopped at its first met check and then tested on held-out lifetimes."""
+    stopped at its first met check and then tested on held-out lifetimes. With --backend ray
+    each seed is one task on the cluster (the study directory on a shared filesystem)."""
     from hcce.experiments.study import load_study, run_study
 
     spec = load_study(study)
@@ -650,7 +654,13 @@ def study_run(
         raise HcceError(f"{study}: no seed or stage {unknown[0]!r} in this study")
     out = out or Path("studies") / spec.name
     _writable(out, "--out", directory=True)
-    run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print)
+    if backend not in ("local", "ray"):
+        raise HcceError(f"--backend {backend!r}: choose local or ray")
+    extra = {"address": address, "cpus_per_seed": cpus_per_seed} if backend == "ray" else {}
+    if backend == "local" and (address or cpus_per_seed):
+        raise HcceError("--address and --cpus-per-seed need --backend ray")
+    run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print,
+              backend=backend, **extra)  # fmt: skip
     _print_study(spec, out)
 
 
@@ -660,11 +670,17 @@ def study_report(
     study_dir: Path = typer.Argument(..., help="a study directory"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
     csv: Path = typer.Option(None, help="also write one row per seed and stage to this CSV"),
+    html: Path = typer.Option(None, help="also write the report, ECDF figure included, here"),
+    figure: Path = typer.Option(None, help="also draw the ECDF of evaluations to success here"),
 ) -> None:
     """Success per seed and stage, and the rates with Wilson 95% intervals."""
     from hcce.experiments.study import collect, load_study_dir
 
     _writable(csv, "--csv")
+    _writable(html, "--html")
+    _writable(figure, "--figure")
+    if html or figure:
+        _needs_plot("--html" if html else "--figure")
     spec = load_study_dir(study_dir)
     data = collect(spec, study_dir)
     if csv is not None:
@@ -677,6 +693,14 @@ def study_report(
             writer.writerow(columns)
             for row in data["results"]:
                 writer.writerow([row.get(c) for c in columns])
+    if html is not None or figure is not None:
+        from hcce.store.atomic import write_text
+        from hcce.viz.study import ecdf_figure, study_page
+
+        if html is not None:
+            write_text(html, study_page(data))
+        if figure is not None:
+            ecdf_figure(data).savefig(figure, dpi=110)
     if as_json:
         print(json.dumps(data))
         return

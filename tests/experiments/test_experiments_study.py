@@ -151,11 +151,44 @@ def test_cli_report_json_and_csv(tmp_path) -> None:
     )
     assert result.exit_code == 0, result.output
     report = CliRunner().invoke(
-        app, ["study", "report", str(tmp_path / "s"), "--json", "--csv", str(tmp_path / "r.csv")]
-    )
+        app,
+        ["study", "report", str(tmp_path / "s"), "--json", "--csv", str(tmp_path / "r.csv"),
+         "--html", str(tmp_path / "r.html")],
+    )  # fmt: skip
     assert report.exit_code == 0, report.output
     data = json.loads(report.output)
     assert data["rates"]["q1"]["runs"] == 1 and len(data["results"]) == 1
     assert (tmp_path / "r.csv").read_text().splitlines()[0].startswith("seed,stage,met")
+    assert "Success rates" in (tmp_path / "r.html").read_text()
     other = CliRunner().invoke(app, ["study", "report", str(tmp_path)])
     assert other.exit_code == 2 and "not a study directory" in other.stderr
+
+
+def test_the_ecdf_counts_failures_in_the_denominator() -> None:
+    """Hand-computed: 3 runs of a stage, 2 met after 100 and 300 evaluations: the curve
+    steps to 1/3 at 100 and 2/3 at 300 and never reaches 1."""
+    from hcce.viz.study import ecdf_figure, study_page
+
+    runs = [(100, True), (300, True), (5000, False)]
+    data = {
+        "study": "hand",
+        "seeds": [1, 2, 3],
+        "results": [
+            {
+                "seed": i + 1,
+                "stage": "A",
+                "met": met,
+                "epochs": 10,
+                "evaluations": e,
+                "test": {"checks": []},
+                "command": f"hcce study run hand --seed {i + 1}",
+            }
+            for i, (e, met) in enumerate(runs)
+        ],
+        "rates": {"A": {"met": 2, "runs": 3, "wilson95": list(st.wilson(2, 3))}},
+    }
+    (line,) = ecdf_figure(data).axes[0].lines
+    assert list(line.get_xdata()) == [0, 100, 300]
+    np.testing.assert_allclose(line.get_ydata(), [0, 1 / 3, 2 / 3])
+    page = study_page(data)
+    assert "2/3" in page and "hcce study run hand --seed 3" in page and "data:image/png" in page

@@ -187,3 +187,42 @@ def test_start_timeout_from_the_environment(monkeypatch) -> None:
         start_timeout()
     monkeypatch.delenv("HCCE_RAY_START_TIMEOUT")
     assert start_timeout() == 300.0
+
+
+def test_a_study_on_ray_equals_the_study_run_here(cluster, tmp_path) -> None:
+    """Two seeds as two Ray tasks: the same stage results and final populations as running
+    them one after the other in this process."""
+    from experiment_cases import stage_texts
+    from hcce.experiments import study as st
+
+    s1, _ = stage_texts("r", trials=1, pattern_measures=True)
+    one = write(tmp_path, "r1", s1)
+    text = f"""format_version = 1
+name = "tiny-ray"
+seeds = [1, 2]
+[check]
+every = 2
+lifetimes = 2
+[test]
+lifetimes = 2
+[[stage]]
+name = "r1"
+experiment = "{one}"
+criterion = 1
+epochs = 2
+"""
+    study = st.study_from_text(text, str(write(tmp_path, "tiny-ray-study", text)))
+    here = st.run_study(study, tmp_path / "here", say=lambda _: None)
+    heard: list[str] = []
+    there = st.run_study(study, tmp_path / "ray", say=heard.append, backend="ray",
+                         cpus_per_seed=1)  # fmt: skip
+    assert any("2 seeds on Ray" in line for line in heard)
+    drop = {"study_seconds", "wall_seconds", "build", "command"}
+    assert [{k: v for k, v in r.items() if k not in drop} for r in here] == [
+        {k: v for k, v in r.items() if k not in drop} for r in there
+    ]
+    for seed in (1, 2):
+        a = store.RunDir.open(tmp_path / "here" / f"seed-{seed}" / "r1").load_latest()
+        b = store.RunDir.open(tmp_path / "ray" / f"seed-{seed}" / "r1").load_latest()
+        for name, array in a.arrays.items():
+            assert np.array_equal(array, b.arrays[name], equal_nan=True), (seed, name)

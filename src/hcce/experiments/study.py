@@ -289,9 +289,12 @@ def run_study(
     seeds: Sequence[int] | None = None,
     stages: Sequence[str] | None = None,
     say: Callable[[str], None] = print,
+    backend: str = "local",
+    **ray,
 ) -> list[dict]:
-    """Run (or go on with) every seed's chain of stages, one after the other; a seed's chain
-    stops at its first stage that fails. Returns every stage result there is."""
+    """Run (or go on with) every seed's chain of stages: locally one after the other on all
+    cores, or with ``backend="ray"`` one Ray task per seed (``address``, ``cpus_per_seed``);
+    a seed's chain stops at its first stage that fails. Returns the results of this call."""
     study_dir = Path(study_dir)
     study_dir.mkdir(parents=True, exist_ok=True)
     marker = study_dir / "study.toml"
@@ -304,18 +307,91 @@ def run_study(
             )
     else:
         atomic.write_text(marker, study.text)
+    if backend == "ray":
+        return _run_on_ray(study, study_dir, list(seeds or study.seeds), stages, say, **ray)
+    if backend != "local":
+        raise ExperimentError(f"unknown study backend {backend!r}; choose local or ray")
     results = []
     for seed in seeds or study.seeds:
-        for stage in study.stages:
-            if stages and stage.name not in stages:
-                continue
-            result = run_stage(study, study_dir, seed, stage, say)
-            results.append(result)
-            say(f"seed {seed} {stage.name}: {'met' if result['met'] else 'NOT met'} "
-                f"(epochs {result['epochs']}, evaluations {result['evaluations']:,})")  # fmt: skip
-            if not result["met"]:
-                break
+        results += run_chain(study, study_dir, seed, stages, say)
     return results
+
+
+def run_chain(
+    study: Study,
+    study_dir: Path,
+    seed: int,
+    stages: Sequence[str] | None = None,
+    say: Callable[[str], None] = print,
+) -> list[dict]:
+    """One seed's chain of stages (those named in ``stages``, default all), stopping at its
+    first stage that fails."""
+    results = []
+    for stage in study.stages:
+        if stages and stage.name not in stages:
+            continue
+        result = run_stage(study, Path(study_dir), seed, stage, say)
+        results.append(result)
+        say(f"seed {seed} {stage.name}: {'met' if result['met'] else 'NOT met'} "
+            f"(epochs {result['epochs']}, evaluations {result['evaluations']:,})")  # fmt: skip
+        if not result["met"]:
+            break
+    return results
+
+
+def _chain_task(text: str, source: str, study_dir: str, seed: int, stages) -> list[dict]:
+    """What a Ray worker runs: one seed's chain, from the study's text (nothing of ours is
+    pickled but strings and plain results)."""
+    study = study_from_text(text, source)
+    return run_chain(study, Path(study_dir), seed, stages, say=lambda _: None)
+
+
+def _run_on_ray(
+    study: Study,
+    study_dir: Path,
+    seeds: list[int],
+    stages: Sequence[str] | None,
+    say: Callable[[str], None],
+    address: str | None = None,
+    cpus_per_seed: int | None = None,
+) -> list[dict]:
+    """Every seed's chain as one Ray task (a seed per worker): the same numbers as running
+    them here one after the other, given the same host devices and kernel threads per task
+    (the workers' environment: :func:`hcce.parallel.worker.worker_env`). The study directory
+    must be on a filesystem every node sees."""
+    import logging
+    import os
+
+    from hcce.parallel.ray_backend import compile_cache_dir, import_ray
+    from hcce.parallel.worker import worker_env
+
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                 logging_level=logging.WARNING)  # fmt: skip
+    try:
+        total = int(ray.cluster_resources().get("CPU", 1))
+        cpus = cpus_per_seed or max(1, min(total, (os.cpu_count() or 1)) // max(1, len(seeds)))
+        task = ray.remote(_chain_task).options(
+            num_cpus=cpus, runtime_env={"env_vars": worker_env(cpus, compile_cache_dir())}
+        )
+        refs = {task.remote(study.text, study.source, str(study_dir.resolve()), seed, stages): seed
+                for seed in seeds}  # fmt: skip
+        say(f"{len(refs)} seeds on Ray, {cpus} CPUs each")
+        results: dict[int, list[dict]] = {}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            seed = refs[ready[0]]
+            results[seed] = ray.get(ready[0])
+            for r in results[seed]:
+                say(f"seed {seed} {r['stage']}: {'met' if r['met'] else 'NOT met'} "
+                    f"(epochs {r['epochs']}, evaluations {r['evaluations']:,})")  # fmt: skip
+    finally:
+        if started:
+            ray.shutdown()
+    return [r for seed in seeds for r in results[seed]]
 
 
 # ---- results -------------------------------------------------------------------------------

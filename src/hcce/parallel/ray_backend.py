@@ -131,7 +131,7 @@ class RayBackend:
                 f"{self.workers} workers x {self.cpus} CPUs need {self.workers * self.cpus} "
                 f"CPUs; the Ray cluster at {self.address} has {total}"
             )
-        cache = _compile_cache_dir()
+        cache = compile_cache_dir()
         self._options = {
             "num_cpus": self.cpus,
             "num_gpus": gpus_per_worker,
@@ -394,7 +394,7 @@ class RayBackend:
         self.close()
 
 
-def _compile_cache_dir() -> str | None:
+def compile_cache_dir() -> str | None:
     """The driver's persistent compile cache, if it has one (actors then share it)."""
     import jax
 
