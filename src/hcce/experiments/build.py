@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from hcce.coevo import EngineConfig, SpeciesSpec
+from hcce.coevo.expr import FUNCTIONS
 from hcce.experiments.spec import Experiment, ExperimentError, SpeciesDecl
 
 FLOOR = 1e-3
-CALLS = frozenset({"sqrt", "min", "max", "abs", "log", "exp", "floor"})
+CALLS = frozenset(FUNCTIONS)  # the fitness language's functions: never floored as measures
 
 
 @dataclass(frozen=True)
