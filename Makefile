@@ -21,8 +21,8 @@ $(DEMO_STAMP): pyproject.toml
 	touch $(DEMO_STAMP)
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check --no-cache src tests benchmarks
-	$(VENV)/bin/ruff format --no-cache --check src tests benchmarks
+	$(VENV)/bin/ruff check --no-cache src tests benchmarks examples
+	$(VENV)/bin/ruff format --no-cache --check src tests benchmarks examples
 
 test: lint
 	$(PY) -m pytest -n 2 -q
@@ -33,8 +33,8 @@ demo: $(DEMO_STAMP)
 	$(VENV)/bin/hcce demo --out runs/demo
 
 format: $(STAMP)
-	$(VENV)/bin/ruff format src tests benchmarks
-	$(VENV)/bin/ruff check --fix src tests benchmarks
+	$(VENV)/bin/ruff format src tests benchmarks examples
+	$(VENV)/bin/ruff check --fix src tests benchmarks examples
 
 bench: $(STAMP)
 	$(VENV)/bin/hcce bench network
