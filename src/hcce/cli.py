@@ -509,7 +509,8 @@ def criteria(
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     other = rp.load(control) if control else None
-    result = check_criteria(champ, stage, lifetimes, seed, other, brain)
+    result = check_criteria(champ, stage, lifetimes, seed, other, brain,
+                            on_progress=lambda text: _note(f"checking {text}"))  # fmt: skip
     if markdown:
         from hcce.store.atomic import write_text
 

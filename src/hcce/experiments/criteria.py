@@ -17,6 +17,7 @@ replay seed derived from ``(seed, check name)`` and recorded in the result, so
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import itertools
 import math
@@ -315,7 +316,23 @@ def inborn_strategy(champion: rp.Champion, flag: str = "stage 1") -> int:
     return ids.pop()
 
 
+# Who hears "now running check X": set by criteria(on_progress=...) for the checks it runs, so
+# the long silent minutes of a criteria call become one line per check, without threading a
+# callback through every check function.
+_PROGRESS: contextvars.ContextVar[Callable[[str], None] | None] = contextvars.ContextVar(
+    "criteria_progress", default=None
+)
+
+
+def _say(text: str) -> None:
+    hook = _PROGRESS.get()
+    if hook is not None:
+        hook(text)
+
+
 def _run(champ, name, task, lifetimes, seed, backend, th, lesion=()) -> tuple[rp.Replay, dict]:
+    lesioned = f", {', '.join(lesion)} silenced" if lesion else ""
+    _say(f"{name}: {lifetimes} lifetimes under {task} rewards{lesioned}")
     s = check_seed(seed, name)
     res = rp.replay(champ, parse_task(task), lifetimes, s, lesion, backend, trace=False)
     summary = {
@@ -340,6 +357,7 @@ def random_wm(
     from hcce.brain.backend import resolve_backend
     from hcce.experiments.evaluator import Evaluator
 
+    _say(f"wm_above_random: {n} random assemblies")
     exp = champion.experiment
     one = dataclasses.replace(exp, tasks={"t": (strategy,) * exp.world.n_pairs})
     rng = np.random.default_rng(seed)
@@ -420,12 +438,23 @@ def criteria(
     backend: str = "auto",
     thresholds: Thresholds = Thresholds(),
     random_assemblies: int | None = None,
+    on_progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Every criterion and control number of a champion, one JSON-able dict (docs/criteria.md).
 
     ``stage``: 1, 2 or ``auto`` (:func:`detect_stage`). ``control``: a stage-1 champion whose
     inborn-answer control is added (stage 1 defaults to the champion itself).
+    ``on_progress``: hears one line as each check starts.
     """
+    token = _PROGRESS.set(on_progress)
+    try:
+        return _criteria(champion, stage, lifetimes, seed, control, backend, thresholds,
+                         random_assemblies)  # fmt: skip
+    finally:
+        _PROGRESS.reset(token)
+
+
+def _criteria(champion, stage, lifetimes, seed, control, backend, thresholds, random_assemblies):
     if str(stage) not in ("1", "2", "auto"):
         raise ExperimentError(f"stage {stage!r}: choose 1, 2 or auto")
     if isinstance(lifetimes, bool) or not isinstance(lifetimes, int) or lifetimes < 1:

@@ -263,4 +263,6 @@ def load_champion(name_or_path: str | Path) -> ChampionFile:
     model = block.get("text") if block.get("format") == "toml" else block.get("spec")
     if model is None:
         raise fail(rec_path, "champion record has no model spec")
-    return ChampionFile(genomes, model, record, str(npz))
+    # a shipped champion is named as the user can name it again, not by its install path
+    shipped = not isinstance(d, Path) or Path(str(d)) == Path(str(_package_dir()))
+    return ChampionFile(genomes, model, record, f"{SHIPPED}{stem}" if shipped else str(npz))
