@@ -69,6 +69,37 @@ def trial_figure(replay: Any, world: WorldConfig, lifetime: int = 0, title: str 
     ax.set_xticks(np.arange(1, trials + 1))
     ax.set_xlabel("trial")
     ax.set_ylabel(f"correct ({len(replay.trial_correct)} lifetimes)")
-    fig.suptitle(title or f"{replay.task.upper()} rewards", fontsize=11)
-    fig.tight_layout()
+    n = len(replay.trial_correct)
+    fig.suptitle(
+        title
+        or f"{replay.task.upper()} rewards: the paths of lifetime {lifetime + 1} of {n}; "
+        f"below, every trial over all {n}",
+        fontsize=11,
+    )
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.legend(handles=_legend_handles(), loc="lower center", ncol=6, fontsize=8, frameon=False)
     return fig
+
+
+def _legend_handles() -> list:
+    """What the panels draw, once for the whole figure."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    return [
+        Line2D([], [], color="C0", lw=1.2, label="robot path"),
+        Line2D([], [], marker="o", color="C0", ls="", ms=4, label="start"),
+        Line2D([], [], marker="x", color="C0", ls="", ms=6, label="end"),
+        Line2D(
+            [],
+            [],
+            marker="*",
+            color="gold",
+            mec="darkorange",
+            ls="",
+            ms=10,
+            label="cue lamp (on for the first steps)",
+        ),
+        Patch(facecolor="#9fdf9f", label="rewarded end zone"),
+        Line2D([], [], marker="o", color="green", ls="", ms=4, label="reward source (light)"),
+    ]
