@@ -43,14 +43,18 @@ def fitness_figure(
     stats: Mapping[str, Mapping[str, Series]], order: Sequence[str] | None = None, cols: int = 4
 ) -> Any:
     """One panel per species: best (solid) and median (dashed) fitness per epoch, one colour
-    per task (``""`` = eq. (1)'s product, labelled "all tasks")."""
+    per task (``""`` = eq. (1)'s product, labelled "all tasks"). Species whose fitness is 0
+    at every epoch share one panel that names them, instead of a flat panel each."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
     names = [n for n in (order or sorted(stats)) if n in stats]
     if not names:
         raise ValueError("no species statistics to plot")
-    rows, cols = _grid(len(names), cols)
+    flat = [n for n in names if _all_zero(stats[n])]
+    if len(flat) > 1:
+        names = [n for n in names if n not in flat]
+    rows, cols = _grid(len(names) + (len(flat) > 1), cols)
     fig = Figure(figsize=(3.0 * cols, 2.3 * rows + 0.4))
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, name in zip(axes, names, strict=False):
@@ -68,12 +72,38 @@ def fitness_figure(
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=7)
         ax.set_xlabel("epoch", fontsize=7)
-    for ax in axes[len(names) :]:
+    spare = axes[len(names) :]
+    if len(flat) > 1:
+        if not len(spare):  # pragma: no cover - _grid leaves room below
+            spare = axes[-1:]
+        ax, spare = spare[0], spare[1:]
+        ax.axhline(0, color="grey")
+        ax.set_title(f"fitness 0 at every epoch ({len(flat)})", fontsize=9)
+        ax.text(0.5, 0.5, "\n".join(_wrap(flat)), transform=ax.transAxes, ha="center",
+                va="center", fontsize=7)  # fmt: skip
+        ax.set_xticks([])
+        ax.set_yticks([])
+    for ax in spare:
         ax.set_visible(False)
-    axes[0].legend(fontsize=6)
+    if names:
+        axes[0].legend(fontsize=6)
     axes[0].set_ylabel("fitness", fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def _all_zero(per_task: Mapping[str, Series]) -> bool:
+    return all(not np.nanmax(np.abs(s["best"]), initial=0.0) for s in per_task.values())
+
+
+def _wrap(names: Sequence[str], width: int = 34) -> list[str]:
+    lines, line = [], ""
+    for n in names:
+        if line and len(line) + len(n) + 2 > width:
+            lines.append(line)
+            line = ""
+        line = f"{line}, {n}" if line else n
+    return [*lines, line] if line else lines
 
 
 def measures_figure(measures: Mapping[str, Mapping[str, Series]]) -> Any:

@@ -293,13 +293,31 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
     return "".join(acts), "".join(trials)
 
 
+# One sentence under each section's title: what it shows and how to read it.
+SECTION_TEXT = {
+    "facts": "Where, when and how the run was made: code, seed, machine, build class, epochs.",
+    "species": "The hierarchy: each CG species assembles members (PS agents and links, or "
+    "other CGs) by ID; its best fitness at the last epoch beside it.",
+    "fitness": "Best, mean and median fitness of every species per epoch (eq. 1: the product "
+    "over tasks of the best over the assemblies an individual joined). Where every fitness "
+    "is 0, selection ran on the secondary score (path progress), shown with the measures.",
+    "structure": "The champion decoded: per agent its synapse sets (radius, rule, learning "
+    "rate, gain) and neuron parameters, and where each link's axons land.",
+    "activity": "The champion's excitatory activations over fresh lifetimes, per agent: the "
+    "patterns its measures (E_wm, E_c, E_r) score.",
+    "trials": "The paper's Figs. 5-6: the champion's paths trial by trial on fresh lifetimes "
+    "under each of its tasks' strategies, and how often each trial was correct.",
+}
+
+
 def _section(title: str, anchor: str, build: Callable[[], str], notes: list[str]) -> str:
     try:
         body = build()
     except _RECOVERABLE as exc:
         notes.append(f"{title}: {exc}")
         body = h.note(f"this section could not be drawn: {exc}")
-    return f'<section id="{anchor}"><h2>{h.esc(title)}</h2>{body}</section>'
+    intro = f'<p class="kind">{h.esc(SECTION_TEXT[anchor])}</p>' if anchor in SECTION_TEXT else ""
+    return f'<section id="{anchor}"><h2>{h.esc(title)}</h2>{intro}{body}</section>'
 
 
 def build_report(
@@ -336,10 +354,19 @@ def build_report(
     if r.metrics is not None:
         r.metrics.close()
     name = r.info.get("name") or r.path.name
-    head = f"<h1>hcce report: {h.esc(name)}</h1>"
+    head = f"<h1>hcce report: {h.esc(name)}</h1>" + _contents(sections)
     if notes:
         head += "".join(h.note(n) for n in notes)
     return h.page(f"hcce report: {name}", head + "".join(sections)), notes
+
+
+def _contents(sections: list[str]) -> str:
+    """A table of contents of the sections, by their anchors and titles."""
+    import re
+
+    items = re.findall(r'<section id="([^"]+)"><h2>(.*?)</h2>', "".join(sections))
+    links = "".join(f'<li><a href="#{a}">{t}</a></li>' for a, t in items)
+    return f'<nav class="contents"><ul>{links}</ul></nav>'
 
 
 def _to_palette(path: Path) -> None:
