@@ -520,7 +520,7 @@ def criteria(
     else:
         console.print(f"[bold]{result['champion']}[/]: stage {result['stage']}, "
                       f"{lifetimes} lifetimes per check, T = {result['trials']}")  # fmt: skip
-        for title, head, rows in tables(result):
+        for title, head, rows in tables(result, compact=True):
             table = Table(title=title)
             for i, column in enumerate(head):  # wrap, never cut a name or a number
                 table.add_column(column, no_wrap=i == 0, overflow="fold")

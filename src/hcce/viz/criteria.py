@@ -37,8 +37,10 @@ def trial_label(index: int, trials: int) -> str:
     return f"trial {index + 1}" if trials <= 6 else str(index + 1)
 
 
-def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
-    """(title, header, rows) of every table of a :func:`criteria` result."""
+def tables(result: dict, compact: bool = False) -> list[tuple[str, list[str], list[list[str]]]]:
+    """(title, header, rows) of every table of a :func:`criteria` result. ``compact``: the
+    per-trial table for an 80-column terminal (whole percentages, trial numbers only, no task
+    and seed columns: the run names its task, ``--json`` has the seeds)."""
     mark = {True: "PASS", False: "FAIL", None: "n/a"}
     checks = [
         [
@@ -54,6 +56,18 @@ def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
     out = [("Checks", ["check", "kind", "value", "threshold", "result", "what"], checks)]
     runs = _runs(result)
     t = max(len(r["trial_success"]) for _, r in runs)
+    if compact:
+        pct = lambda x: "n/a" if x is None else f"{x:.0%}"  # noqa: E731
+        rows = [
+            [label, *(pct(x) for x in r["trial_success"]), *[""] * (t - len(r["trial_success"])),
+             pct(r["pairs_correct"]), pct(r["success"])]
+            for label, r in runs
+        ]  # fmt: skip
+        head = ["run", *(str(i + 1) for i in range(t)), "pairs", f"≥{result['from_trial']}"]
+        title = (f"% of {result['lifetimes']} lifetimes correct per trial; pairs correct; "
+                 f"every trial from trial {result['from_trial']} on")  # fmt: skip
+        out.append((title, head, rows))
+        return out + _more_tables(result)
     success = [
         [
             label,
@@ -75,6 +89,11 @@ def tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
         "seed",
     ]
     out.append((f"Success per trial over {result['lifetimes']} lifetimes", head, success))
+    return out + _more_tables(result)
+
+
+def _more_tables(result: dict) -> list[tuple[str, list[str], list[list[str]]]]:
+    out: list[tuple[str, list[str], list[list[str]]]] = []
     if "working_memory" in result:
         wm = result["working_memory"]
         q = f"random q{round(100 * wm['quantile'])}"
