@@ -104,7 +104,7 @@ def test_auto_secondary_score() -> None:
         (('ss = "ss"', 'ss = "sometimes"'), r"s1\.toml:\d+: task 'ss': unknown strategy"),
         (("[species.G]", "[species.G]\ncolour = 3"), r"species 'G': unknown key 'colour'"),
         (('"A", "distance->A"', '"A", "sonar->A"'), r"species 'G' lists|unknown|sonar"),
-        (("size = 5", "size = 0"), r"population size must be >= 1"),
+        (("size = 5", "size = 0"), r"size must be an integer >= 1, got 0"),
         (('"A->SC"]', '"A->SC", "X"]'), r"'X'"),
         (("pair_steps = 40", "pair_steps = 3"), r"pair_steps .* must be longer than the cue"),
         (("[world]", "[world]\nlength = 2"), r"s1\.toml:\d+: unknown world setting 'length'"),

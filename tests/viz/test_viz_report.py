@@ -206,7 +206,7 @@ def test_demo_shows_the_rise_the_shipped_champion_and_the_report(
         assert "every trial from the third on correct in" in text
     for task in ("os", "ss"):
         assert (tmp_path / "out" / f"redesign-pm-t12-{task}.png").stat().st_size > 10_000
-    assert f"report: {motor / 'report.html'}" in text
+    assert f"report:{motor / 'report.html'}" in "".join(result.output.split())
     assert 'data-species="H"' in (motor / "report.html").read_text()
 
 

@@ -197,9 +197,9 @@ OnEpoch = Callable[[coevo.EcoState, dict], None]
 Stop = Callable[[coevo.EcoState, coevo.Engine, Callable], bool]
 
 
-class Interrupted(Exception):
+class Interrupted(KeyboardInterrupt):
     """The user stopped a run (Ctrl-C): ``out`` keeps its ``epochs`` complete epochs and is
-    marked interrupted in its run.json."""
+    marked interrupted in its run.json. Still a KeyboardInterrupt for whoever catches one."""
 
     def __init__(self, out: Path, epochs: int) -> None:
         super().__init__(f"{out}: interrupted; its {epochs} complete epochs are kept")
