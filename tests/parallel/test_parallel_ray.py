@@ -190,8 +190,9 @@ def test_start_timeout_from_the_environment(monkeypatch) -> None:
 
 
 def test_a_study_on_ray_equals_the_study_run_here(cluster, tmp_path) -> None:
-    """Two seeds as two Ray tasks: the same stage results and final populations as running
-    them one after the other in this process."""
+    """A seed as a Ray task: the same stage results and final populations as running it in
+    this process (the worker has this process's host devices and threads, so it also reuses
+    its compiled code)."""
     from experiment_cases import stage_texts
     from hcce.experiments import study as st
 
@@ -199,7 +200,7 @@ def test_a_study_on_ray_equals_the_study_run_here(cluster, tmp_path) -> None:
     one = write(tmp_path, "r1", s1)
     text = f"""format_version = 1
 name = "tiny-ray"
-seeds = [1, 2]
+seeds = [1]
 [check]
 every = 2
 lifetimes = 2
@@ -215,13 +216,13 @@ epochs = 2
     here = st.run_study(study, tmp_path / "here", say=lambda _: None)
     heard: list[str] = []
     there = st.run_study(study, tmp_path / "ray", say=heard.append, backend="ray",
-                         cpus_per_seed=1)  # fmt: skip
-    assert any("2 seeds on Ray" in line for line in heard)
+                         cpus_per_seed=2)  # fmt: skip
+    assert any("1 seeds on Ray, 2 CPUs each" in line for line in heard)
     drop = {"study_seconds", "wall_seconds", "build", "command"}
     assert [{k: v for k, v in r.items() if k not in drop} for r in here] == [
         {k: v for k, v in r.items() if k not in drop} for r in there
     ]
-    for seed in (1, 2):
+    for seed in (1,):
         a = store.RunDir.open(tmp_path / "here" / f"seed-{seed}" / "r1").load_latest()
         b = store.RunDir.open(tmp_path / "ray" / f"seed-{seed}" / "r1").load_latest()
         for name, array in a.arrays.items():

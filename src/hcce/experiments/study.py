@@ -373,9 +373,12 @@ def _run_on_ray(
     try:
         total = int(ray.cluster_resources().get("CPU", 1))
         cpus = cpus_per_seed or max(1, min(total, (os.cpu_count() or 1)) // max(1, len(seeds)))
-        task = ray.remote(_chain_task).options(
-            num_cpus=cpus, runtime_env={"env_vars": worker_env(cpus, compile_cache_dir())}
-        )
+        import jax
+
+        # as many host devices as here (within its CPUs): the same compiled code, cached
+        devices = max(1, min(cpus, jax.local_device_count()))
+        env = worker_env(cpus, compile_cache_dir(), devices)
+        task = ray.remote(_chain_task).options(num_cpus=cpus, runtime_env={"env_vars": env})
         refs = {task.remote(study.text, study.source, str(study_dir.resolve()), seed, stages): seed
                 for seed in seeds}  # fmt: skip
         say(f"{len(refs)} seeds on Ray, {cpus} CPUs each")

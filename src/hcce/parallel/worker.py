@@ -20,15 +20,16 @@ from collections.abc import Mapping
 import numpy as np
 
 
-def worker_env(cpus: int, cache_dir: str | None = None) -> dict[str, str]:
+def worker_env(cpus: int, cache_dir: str | None = None, devices: int = 1) -> dict[str, str]:
     """Environment of an actor given ``cpus`` CPUs: our kernel's threads and XLA's limited
-    to them, one XLA host device (the actor evaluates one chunk at a time)."""
+    to them, ``devices`` XLA host devices (an evaluation actor: one, it evaluates one chunk at
+    a time; a study's task: as many as the driver, so their compiled code is shared)."""
     eigen = "true" if cpus > 1 else "false"
     env = {
         "HCCE_THREADS": str(cpus),
         "OMP_NUM_THREADS": str(cpus),
         "XLA_FLAGS": (
-            "--xla_force_host_platform_device_count=1 "
+            f"--xla_force_host_platform_device_count={devices} "
             f"--xla_cpu_multi_thread_eigen={eigen} intra_op_parallelism_threads={cpus}"
         ),
     }
