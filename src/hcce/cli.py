@@ -227,6 +227,18 @@ def bench(
         module.run(quick=quick, console=console)
 
 
+# What each measure says, printed once beside its value (docs/model.md §5).
+MEASURE_MEANING = {
+    "E_tr": "reward on both sides times the bump penalty, eq. 3",
+    "E_wm": "working memory: the wm agent's contrast between cue left and right, eq. 4",
+    "E_c": "choice: the choice agent's contrast between the two answers, eq. 5",
+    "E_r": "reward: the reward agent's contrast between the two arms' rewards, eq. 6",
+    "R_left": "reward share in pairs whose correct arm is the left",
+    "R_right": "reward share in pairs whose correct arm is the right",
+    "correct_pairs": "fraction of pairs ending in the correct arm",
+    "progress": "how far along the path to an end zone, 1 = an arm reached",
+    "bumps": "wall contacts per lifetime",
+}
 # assembly-steps/s of the native kernel on 2 CPU cores, stage-2 model (docs/performance.md):
 # the rate validate's wall-time estimate assumes
 ESTIMATE_RATE = 200_000
@@ -435,6 +447,9 @@ def replay(
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     schedule = parse_task(task)
+    if not as_json:
+        _note(f"replaying {lifetimes} lifetimes of {champ.source} (the first replay of a model "
+              "compiles: up to a minute)")  # fmt: skip
     result = rp.replay(champ, schedule, lifetimes, seed, tuple(lesion), brain, trace=True)
     label = result.task if isinstance(schedule, str) else task  # os:6,ss:6, not os>os>...
     success = result.trial_correct.mean(0)
@@ -469,7 +484,8 @@ def replay(
     table.add_row("success", *(f"{x:.0%}" for x in success))
     console.print(table)
     for m, v in numbers["measures"].items():
-        console.print(f"  {m}: {v:.4g}")
+        meaning = MEASURE_MEANING.get(m, "")
+        console.print(f"  {m}: {v:.4g}" + (f"  ({meaning})" if meaning else ""), highlight=False)
     _print_builds(result.build, numbers["champion_build"])
     for path, what in ((trace, "trace"), (figure, "figure")):
         if path:
@@ -580,6 +596,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
         figures.append(path)
     console.print(f"runs in {out}: {', '.join(champions)}")
     console.print(f"figures: {', '.join(map(str, figures))}")
+    console.print(f"writing the report of {motor_dir} (replays its champion)")
     report_path = write_report(motor_dir)
     console.print(f"report: {report_path}")
 
@@ -603,6 +620,8 @@ def report(
     RunDir.open(run_dir).close()  # a missing or damaged run is named before anything else
     _writable(out if out is not None else run_dir / "report.html", "--out")
     _writable(figures, "--figures", directory=True)
+    _note(f"reading {run_dir} and replaying its champion on {lifetimes} lifetimes per task "
+          "(the first replay of a model compiles: up to a minute)")  # fmt: skip
     path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=_note)
     console.print(f"report: {path}")
     if figures is not None:
