@@ -447,6 +447,7 @@ def replay(
     if trials is not None:
         champ = rp.with_trials(champ, trials)
     schedule = parse_task(task)
+    rp.check_replay(champ, schedule, tuple(lesion))  # refused before the note below
     if not as_json:
         _note(f"replaying {lifetimes} lifetimes of {champ.source} (the first replay of a model "
               "compiles: up to a minute)")  # fmt: skip

@@ -88,6 +88,17 @@ def champion_build(champion: Champion) -> dict | None:
     return (champion.record.get("meta") or {}).get("build")
 
 
+def check_replay(champion: Champion, task: str | Sequence[str], lesion: Sequence[str] = ()):
+    """The strategy schedule of ``task`` for the champion's world, after checking the task
+    and the lesioned agents (so a command can refuse them before it says it is working)."""
+    schedule = strategy_schedule(task, champion.experiment.world)
+    names = [a.name for a in champion.experiment.model.agents]
+    for agent in lesion:
+        if agent not in names:
+            raise ExperimentError(f"lesion {agent!r}: no such agent (agents: {names})")
+    return schedule
+
+
 def replay(
     champion: Champion,
     task: str | Sequence[str] = "ss",
@@ -101,11 +112,8 @@ def replay(
     or one strategy per pair, e.g. a reversal), all in one batch."""
     exp = champion.experiment
     world = exp.world
-    schedule = strategy_schedule(task, world)
+    schedule = check_replay(champion, task, lesion)
     names = [a.name for a in exp.model.agents]
-    for agent in lesion:
-        if agent not in names:
-            raise ExperimentError(f"lesion {agent!r}: no such agent (agents: {names})")
     k = lifetimes
     params = build_params(exp.model, {n: np.tile(g, (k, 1)) for n, g in champion.genomes.items()})
     base = jax.random.fold_in(jax.random.key(seed), REPLAY_STREAM)
