@@ -332,11 +332,15 @@ def run_chain(
             continue
         result = run_stage(study, Path(study_dir), seed, stage, say)
         results.append(result)
-        say(f"seed {seed} {stage.name}: {'met' if result['met'] else 'NOT met'} "
-            f"(epochs {result['epochs']}, evaluations {result['evaluations']:,})")  # fmt: skip
+        say(_result_line(result))
         if not result["met"]:
             break
     return results
+
+
+def _result_line(r: dict) -> str:
+    return (f"seed {r['seed']} {r['stage']}: {'met' if r['met'] else 'NOT met'} "
+            f"(epochs {r['epochs']}, evaluations {r['evaluations']:,})")  # fmt: skip
 
 
 def _chain_task(text: str, source: str, study_dir: str, seed: int, stages) -> list[dict]:
@@ -359,17 +363,13 @@ def _run_on_ray(
     them here one after the other, given the same host devices and kernel threads per task
     (the workers' environment: :func:`hcce.parallel.worker.worker_env`). The study directory
     must be on a filesystem every node sees."""
-    import logging
     import os
 
-    from hcce.parallel.ray_backend import compile_cache_dir, import_ray
+    from hcce.parallel.ray_backend import compile_cache_dir, connect, import_ray
     from hcce.parallel.worker import worker_env
 
     ray = import_ray()
-    started = not ray.is_initialized()
-    if started:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                 logging_level=logging.WARNING)  # fmt: skip
+    started = connect(address)
     try:
         total = int(ray.cluster_resources().get("CPU", 1))
         cpus = cpus_per_seed or max(1, min(total, (os.cpu_count() or 1)) // max(1, len(seeds)))
@@ -389,8 +389,7 @@ def _run_on_ray(
             seed = refs[ready[0]]
             results[seed] = ray.get(ready[0])
             for r in results[seed]:
-                say(f"seed {seed} {r['stage']}: {'met' if r['met'] else 'NOT met'} "
-                    f"(epochs {r['epochs']}, evaluations {r['evaluations']:,})")  # fmt: skip
+                say(_result_line(r))
     finally:
         if started:
             ray.shutdown()

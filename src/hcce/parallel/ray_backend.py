@@ -63,6 +63,36 @@ def start_timeout(given: float | None = None) -> float:
     return value
 
 
+def connect(address: str | None, num_cpus: int | None = None) -> bool:
+    """Join the Ray cluster at ``address`` (``"auto"``, ``HOST:PORT``, ``ray://...``) or, with
+    none, start a local one of ``num_cpus`` CPUs (default all); True if this call started or
+    joined it (and its caller shuts it down). A process already connected (its own
+    ``ray.init``) is used as it is. Failing is one :class:`BackendError` line."""
+    import logging
+
+    ray = import_ray()
+    if ray.is_initialized():
+        return False
+    if address not in (None, "auto") and not address.startswith("ray://"):
+        _check_reachable(address)
+    if address is None:
+        n = num_cpus or os.cpu_count() or 1
+        kwargs = {"address": "local", "num_cpus": n, "include_dashboard": False}
+    else:
+        kwargs = {"address": address}
+    try:
+        with warnings.catch_warnings():
+            # Ray forks its daemons with a preexec_fn; JAX warns at any fork of a process that
+            # imported it, but the children exec Ray's binaries at once.
+            warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+            ray.init(**kwargs, log_to_driver=False, logging_level=logging.WARNING)
+    except Exception as exc:
+        where = "start a local Ray cluster" if address is None else f"join Ray at {address}"
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise BackendError(f"cannot {where}: {first}") from None
+    return True
+
+
 def import_ray():
     try:
         import ray
@@ -153,33 +183,11 @@ class RayBackend:
     # -- start-up -------------------------------------------------------------------------
 
     def _connect(self, address: str | None, workers: int | None, cpus: int | None) -> bool:
-        """Join or start a cluster; True if this backend started it (and shuts it down).
-        A process already connected (its own ``ray.init``) is used as it is."""
-        import logging
-
-        ray = self._ray
-        if ray.is_initialized():
-            return False
-        if address not in (None, "auto") and not address.startswith("ray://"):
-            _check_reachable(address)
-        if address is None:
-            n = os.cpu_count() or 1
-            if workers:
-                n = workers * (cpus or max(1, n // workers))
-            kwargs = {"address": "local", "num_cpus": n, "include_dashboard": False}
-        else:
-            kwargs = {"address": address}
-        try:
-            with warnings.catch_warnings():
-                # Ray forks its daemons with a preexec_fn; JAX warns at any fork of a process
-                # that imported it, but the children exec Ray's binaries at once.
-                warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
-                ray.init(**kwargs, log_to_driver=False, logging_level=logging.WARNING)
-        except Exception as exc:
-            where = "start a local Ray cluster" if address is None else f"join Ray at {address}"
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise BackendError(f"cannot {where}: {first}") from None
-        return True
+        """Join or start a cluster (:func:`connect`) sized for ``workers`` of ``cpus``."""
+        n = os.cpu_count() or 1
+        if workers:
+            n = workers * (cpus or max(1, n // workers))
+        return connect(address, n)
 
     def _spawn(self):
         """A replacement actor; its evaluator is built before the first chunk it is sent
