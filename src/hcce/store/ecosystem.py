@@ -23,9 +23,12 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .. import faults
 from .champion import save_champion
 from .errors import fail
+from .metrics import db_value
 from .rundir import RunDir
 
 if TYPE_CHECKING:  # the engine imports JAX; importing the store must not (docs/model.md §10)
@@ -51,15 +54,14 @@ METRICS_COPY = "metrics"
 
 
 def _plain(obj: object) -> object:
-    """JSON-safe: NaN (stored as NULL in the database anyway) becomes null."""
+    """JSON-safe, every number as the database stores it (:func:`.metrics.db_value`: NaN as
+    null, numpy scalars as Python ones)."""
     if isinstance(obj, Mapping):
         return {str(k): _plain(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
         return [_plain(v) for v in obj]
-    if isinstance(obj, float | int) and not isinstance(obj, bool):
-        return None if obj != obj else obj
-    if hasattr(obj, "item"):  # numpy scalars
-        return _plain(obj.item())
+    if isinstance(obj, bool | int | float | np.generic):
+        return db_value(obj)
     return obj
 
 

@@ -44,7 +44,7 @@ STAT_COLUMNS = ("best", "mean", "median", "diversity", "distinct_ids_used")
 EPOCH_COLUMNS = ("evaluations", "assemblies", "coverage", "best_score", "wall_time")
 
 
-def _num(v: object) -> float | int | None:
+def db_value(v: object) -> float | int | None:
     """SQLite stores NaN as NULL anyway; say so explicitly, and keep ints as ints."""
     if v is None:
         return None
@@ -115,14 +115,14 @@ class Metrics:
             per_task = stats if all(isinstance(v, Mapping) for v in stats.values()) else None
             for task, st in (per_task or {"": stats}).items():
                 rows.append(
-                    (epoch, name, task, *(_num(st.get(c)) for c in STAT_COLUMNS))  # type: ignore[union-attr]
+                    (epoch, name, task, *(db_value(st.get(c)) for c in STAT_COLUMNS))  # type: ignore[union-attr]
                 )
         mrows = [
-            (epoch, task, m, _num(v))
+            (epoch, task, m, db_value(v))
             for task, ms in (measures or {}).items()
             for m, v in ms.items()
         ]
-        evals = tuple(_num(epoch_values.get(c)) for c in EPOCH_COLUMNS)
+        evals = tuple(db_value(epoch_values.get(c)) for c in EPOCH_COLUMNS)
         try:
             with self.conn:  # one transaction: all of the epoch or none of it
                 for table in _TABLES:
