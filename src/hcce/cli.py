@@ -559,7 +559,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
     """Stage 0 at full scale (it learns), stages 1 and 2 at demo size, each seeding the next,
     then the shipped stage-2 champion on fresh lifetimes and the report of the stage-0 run."""
     from hcce.experiments import demo as demos
-    from hcce.experiments import replay as rp
+    from hcce.experiments.criteria import lifetime_success, trial_success
     from hcce.progress import EpochProgress
     from hcce.viz.report import write_report
     from hcce.viz.trials import trial_figure
@@ -585,15 +585,15 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
     console.print(f"shipped stage-2 champion {demos.SHIPPED}, {demos.LIFETIMES} fresh lifetimes "
                   f"per strategy, T = {demos.SHIPPED_TRIALS}:")  # fmt: skip
     figures = []
-    for task, result in demos.shipped_replays().items():
-        per_trial = "  ".join(f"{p:.0%}" for p in result.trial_correct.mean(0))
-        later = result.trial_correct[:, 2:].all(1)
+    shipped = demos.shipped_champion()
+    for task, result in demos.shipped_replays(shipped).items():
+        per_trial = "  ".join(f"{p:.0%}" for p in trial_success(result.trial_correct))
+        later = lifetime_success(result.trial_correct, from_trial=3)
         console.print(f"  {task.upper()} rewards: trial 1..{len(result.trial_correct[0])} correct "
                       f"in {per_trial} of lifetimes; every trial from the third on correct in "
                       f"{int(later.sum())}/{len(later)}", highlight=False)  # fmt: skip
         path = out / f"{demos.SHIPPED}-{task}.png"
-        world = rp.with_trials(rp.load(demos.SHIPPED), demos.SHIPPED_TRIALS).experiment.world
-        trial_figure(result, world).savefig(path, dpi=110)
+        trial_figure(result, shipped.experiment.world).savefig(path, dpi=110)
         figures.append(path)
     console.print(f"runs in {out}: {', '.join(champions)}")
     console.print(f"figures: {', '.join(map(str, figures))}")

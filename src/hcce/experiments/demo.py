@@ -61,9 +61,15 @@ def fitness_rise(run_dir: Path) -> tuple[float, float, int]:
     return float(best[0]), float(np.nanmax(best)), len(best)
 
 
-def shipped_replays(lifetimes: int | None = None, seed: int = 0) -> dict[str, rp.Replay]:
-    """The shipped stage-2 champion under OS and under SS rewards, ``lifetimes`` (default
-    :data:`LIFETIMES`) fresh lifetimes each at T = 6."""
+def shipped_champion() -> rp.Champion:
+    """The shipped stage-2 champion, judged on lifetimes of the paper's T = 6."""
+    return rp.with_trials(rp.load(SHIPPED), SHIPPED_TRIALS)
+
+
+def shipped_replays(
+    champion: rp.Champion, lifetimes: int | None = None, seed: int = 0
+) -> dict[str, rp.Replay]:
+    """``champion`` (:func:`shipped_champion`) under OS and under SS rewards, ``lifetimes``
+    (default :data:`LIFETIMES`) fresh lifetimes each."""
     lifetimes = lifetimes or LIFETIMES
-    champion = rp.with_trials(rp.load(SHIPPED), SHIPPED_TRIALS)
     return {task: rp.replay(champion, task, lifetimes, seed) for task in ("os", "ss")}
