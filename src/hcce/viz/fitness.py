@@ -73,9 +73,7 @@ def fitness_figure(
         ax.tick_params(labelsize=7)
         ax.set_xlabel("epoch", fontsize=7)
     spare = axes[len(names) :]
-    if len(flat) > 1:
-        if not len(spare):  # pragma: no cover - _grid leaves room below
-            spare = axes[-1:]
+    if len(flat) > 1:  # the grid was sized with one panel for them
         ax, spare = spare[0], spare[1:]
         ax.axhline(0, color="grey")
         ax.set_title(f"fitness 0 at every epoch ({len(flat)})", fontsize=9)

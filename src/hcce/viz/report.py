@@ -293,31 +293,37 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
     return "".join(acts), "".join(trials)
 
 
-# One sentence under each section's title: what it shows and how to read it.
-SECTION_TEXT = {
-    "facts": "Where, when and how the run was made: code, seed, machine, build class, epochs.",
-    "species": "The hierarchy: each CG species assembles members (PS agents and links, or "
-    "other CGs) by ID; its best fitness at the last epoch beside it.",
-    "fitness": "Best, mean and median fitness of every species per epoch (eq. 1: the product "
-    "over tasks of the best over the assemblies an individual joined). Where every fitness "
-    "is 0, selection ran on the secondary score (path progress), shown with the measures.",
-    "structure": "The champion decoded: per agent its synapse sets (radius, rule, learning "
-    "rate, gain) and neuron parameters, and where each link's axons land.",
-    "activity": "The champion's excitatory activations over fresh lifetimes, per agent: the "
-    "patterns its measures (E_wm, E_c, E_r) score.",
-    "trials": "The paper's Figs. 5-6: the champion's paths trial by trial on fresh lifetimes "
-    "under each of its tasks' strategies, and how often each trial was correct.",
-}
+# The report's sections, in order: anchor -> (title, one sentence on what it shows and how
+# to read it). The table of contents is this table.
+SECTIONS = {
+    "facts": ("Run", "Where, when and how the run was made: code, seed, machine, build class, "
+              "epochs."),
+    "species": ("Species tree", "The hierarchy: each CG species assembles members (PS agents "
+                "and links, or other CGs) by ID; its best fitness at the last epoch beside it."),
+    "fitness": ("Evolution", "Best, mean and median fitness of every species per epoch (eq. 1: "
+                "the product over tasks of the best over the assemblies an individual joined). "
+                "Where every fitness is 0, selection ran on the secondary score (path "
+                "progress), shown with the measures."),
+    "structure": ("Champion structure", "The champion decoded: per agent its synapse sets "
+                  "(radius, rule, learning rate, gain) and neuron parameters, and where each "
+                  "link's axons land."),
+    "activity": ("Activation patterns", "The champion's excitatory activations over fresh "
+                 "lifetimes, per agent: the patterns its measures (E_wm, E_c, E_r) score."),
+    "trials": ("Trials (Figs. 5–6)", "The paper's Figs. 5-6: the champion's paths trial by "
+               "trial on fresh lifetimes under each of its tasks' strategies, and how often "
+               "each trial was correct."),
+}  # fmt: skip
 
 
-def _section(title: str, anchor: str, build: Callable[[], str], notes: list[str]) -> str:
+def _section(anchor: str, build: Callable[[], str], notes: list[str]) -> str:
+    title, intro = SECTIONS[anchor]
     try:
         body = build()
     except _RECOVERABLE as exc:
         notes.append(f"{title}: {exc}")
         body = h.note(f"this section could not be drawn: {exc}")
-    intro = f'<p class="kind">{h.esc(SECTION_TEXT[anchor])}</p>' if anchor in SECTION_TEXT else ""
-    return f'<section id="{anchor}"><h2>{h.esc(title)}</h2>{intro}{body}</section>'
+    return (f'<section id="{anchor}"><h2>{h.esc(title)}</h2>'
+            f'<p class="kind">{h.esc(intro)}</p>{body}</section>')  # fmt: skip
 
 
 def build_report(
@@ -334,38 +340,37 @@ def build_report(
     stats = read_fitness(r.metrics) if r.metrics is not None else {}
     notes = r.notes
     sections = [
-        _section("Run", "facts", lambda: _facts(r), notes),
-        _section("Species tree", "species", lambda: _tree(r, stats), notes),
-        _section("Evolution", "fitness", lambda: _evolution(r, stats), notes),
+        _section("facts", lambda: _facts(r), notes),
+        _section("species", lambda: _tree(r, stats), notes),
+        _section("fitness", lambda: _evolution(r, stats), notes),
     ]
     missing = h.note("the run has no champion to show (see the notes above)")
     if r.champion is not None:
-        sections.append(_section("Champion structure", "structure", lambda: _structure(r), notes))
+        sections.append(_section("structure", lambda: _structure(r), notes))
         try:
             acts, trials = _behaviour(r, lifetimes, seed, backend)
         except _RECOVERABLE as exc:
             notes.append(f"replay of the champion: {exc}")
             acts = trials = h.note(f"the replay of the champion failed: {exc}")
     else:
-        sections.append(_section("Champion structure", "structure", lambda: missing, notes))
+        sections.append(_section("structure", lambda: missing, notes))
         acts = trials = missing
-    sections.append(_section("Activation patterns", "activity", lambda: acts, notes))
-    sections.append(_section("Trials (Figs. 5–6)", "trials", lambda: trials, notes))
+    sections.append(_section("activity", lambda: acts, notes))
+    sections.append(_section("trials", lambda: trials, notes))
     if r.metrics is not None:
         r.metrics.close()
     name = r.info.get("name") or r.path.name
-    head = f"<h1>hcce report: {h.esc(name)}</h1>" + _contents(sections)
+    head = f"<h1>hcce report: {h.esc(name)}</h1>" + _contents()
     if notes:
         head += "".join(h.note(n) for n in notes)
     return h.page(f"hcce report: {name}", head + "".join(sections)), notes
 
 
-def _contents(sections: list[str]) -> str:
-    """A table of contents of the sections, by their anchors and titles."""
-    import re
-
-    items = re.findall(r'<section id="([^"]+)"><h2>(.*?)</h2>', "".join(sections))
-    links = "".join(f'<li><a href="#{a}">{t}</a></li>' for a, t in items)
+def _contents() -> str:
+    """The table of contents: every section, by its anchor and title."""
+    links = "".join(
+        f'<li><a href="#{a}">{h.esc(title)}</a></li>' for a, (title, _) in SECTIONS.items()
+    )
     return f'<nav class="contents"><ul>{links}</ul></nav>'
 
 
