@@ -107,3 +107,22 @@ def write(tmp: Path, name: str, text: str) -> Path:
     path = tmp / f"{name}.toml"
     path.write_text(text)
     return path
+
+
+def tiny_study(name: str, seeds, stage: str, experiment: Path, epochs: int) -> str:
+    """A study's text at test size (checks every 2 epochs on 2 lifetimes, test on 2) with one
+    stage-1 stage ``stage`` of ``experiment``; more ``[[stage]]`` tables may be appended."""
+    return f"""format_version = 1
+name = "{name}"
+seeds = {list(seeds)}
+[check]
+every = 2
+lifetimes = 2
+[test]
+lifetimes = 2
+[[stage]]
+name = "{stage}"
+experiment = "{experiment}"
+criterion = 1
+epochs = {epochs}
+"""

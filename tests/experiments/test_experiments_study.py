@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from experiment_cases import stage_texts, write
+from experiment_cases import stage_texts, tiny_study, write
 from hcce import store
 from hcce.cli import app
 from hcce.experiments import study as st
@@ -20,21 +20,11 @@ from hcce.experiments.spec import ExperimentError
 def _study(tmp_path: Path, seeds=(1, 2), epochs: int = 4) -> st.Study:
     s1, s2 = stage_texts("q", trials=1, pattern_measures=True)
     one, two = write(tmp_path, "q1", s1), write(tmp_path, "q2", s2)
-    text = f"""
-format_version = 1
-name = "tiny"
-seeds = {list(seeds)}
-[check]
-every = 2
-lifetimes = 2
-[test]
-lifetimes = 2
-[[stage]]
-name = "q1"
-experiment = "{one}"
-criterion = 1
-epochs = {epochs}
-[[stage]]
+    # a leading blank line: the error lines test_bad_study_files expects ("tiny-study.toml:3")
+    text = (
+        "\n"
+        + tiny_study("tiny", seeds, "q1", one, epochs)
+        + f"""[[stage]]
 name = "q2"
 experiment = "{two}"
 sources = {{ q1 = "stage:q1" }}
@@ -42,6 +32,7 @@ criterion = 2
 epochs = 2
 trials = 1
 """
+    )
     return st.study_from_text(text, str(write(tmp_path, "tiny-study", text)))
 
 

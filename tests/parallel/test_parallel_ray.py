@@ -193,25 +193,11 @@ def test_a_study_on_ray_equals_the_study_run_here(cluster, tmp_path) -> None:
     """A seed as a Ray task: the same stage results and final populations as running it in
     this process (the worker has this process's host devices and threads, so it also reuses
     its compiled code)."""
-    from experiment_cases import stage_texts
+    from experiment_cases import stage_texts, tiny_study
     from hcce.experiments import study as st
 
     s1, _ = stage_texts("r", trials=1, pattern_measures=True)
-    one = write(tmp_path, "r1", s1)
-    text = f"""format_version = 1
-name = "tiny-ray"
-seeds = [1]
-[check]
-every = 2
-lifetimes = 2
-[test]
-lifetimes = 2
-[[stage]]
-name = "r1"
-experiment = "{one}"
-criterion = 1
-epochs = 2
-"""
+    text = tiny_study("tiny-ray", [1], "r1", write(tmp_path, "r1", s1), epochs=2)
     study = st.study_from_text(text, str(write(tmp_path, "tiny-ray-study", text)))
     here = st.run_study(study, tmp_path / "here", say=lambda _: None)
     heard: list[str] = []
