@@ -75,8 +75,9 @@ def hand_trace(config, pairs, bumps_at=()):
             row = dict(pair=p, phase=phase, cue_side=s["cue"], correct_side=s["correct"])
             row |= dict(choice=choice, chose=chose, rewarded=good, reward=float(phase == P.REWARD))
             row |= dict(bump=p * m + k in bumps_at, progress=progress, pair_end=k == m - 1)
+            row |= dict(pos=(s.get("x", 0.0), 0.1 + 0.01 * k))  # lateral position x: lean
             rows.append(row)
-    dtypes = dict(reward=np.float32, progress=np.float32)
+    dtypes = dict(reward=np.float32, progress=np.float32, pos=np.float32)
     dtypes |= dict.fromkeys(("chose", "rewarded", "bump", "pair_end"), bool)
     return {key: np.array([r[key] for r in rows], dtypes.get(key, np.int32)) for key in RECORD_KEYS}
 
@@ -135,6 +136,25 @@ def test_e_tr_by_hand() -> None:
     expected |= dict(trial_correct=[True, False], pair_choice=[L, R, L, L])
     expected |= dict(pair_rewarded=[True, True, False, True], pair_reward=[10, 5, 0, 10])
     check(trace, hand_acts(trace, flat()), expected)
+
+
+def test_lean_by_hand() -> None:
+    # Steps before the choice (sample, delay, response, the choice step included): 9, 15, 11, 7.
+    # s·x: pair 0 (correct L) at x = −0.07: +0.07; pair 1 (R) at 0.035: +0.035; pair 2 (R) at
+    # −0.035: −0.035; pair 3 (L) at 0: 0. Σ s·x / 0.35 = (9·0.07 + 15·0.035 − 11·0.035) / 0.35
+    # = 2.2 over 42 steps; lean = 0.5 + 0.5 · 2.2 / 42. Steps after the choice (REWARD, PARKED)
+    # sit at the same x and must not count.
+    xs = (-0.07, 0.035, -0.035, 0.0)
+    trace = hand_trace(CFG, [dict(p, x=x) for p, x in zip(PAIRS, xs, strict=True)])
+    check(trace, hand_acts(trace, flat()), dict(lean=0.5 + 0.5 * 2.2 / 42))
+    # A path that ignores the cue (the same x and choice step whatever the side): exactly 0.5;
+    # under `any` the cue side signs it: leaning to the cue's side scores above 0.5.
+    same = [dict(cue=c, correct=c, at=8, side=R, x=0.05) for c in (L, R, R, L)]
+    trace = hand_trace(CFG, same)
+    check(trace, hand_acts(trace, flat()), dict(lean=0.5))
+    cued = [dict(cue=c, correct=BOTH, at=8, side=c, x=0.07 * (1 if c == R else -1)) for c in (L, R)]
+    trace = hand_trace(CFG, cued * 2)
+    check(trace, hand_acts(trace, flat()), dict(lean=0.6))
 
 
 def test_one_hot_patterns_by_hand() -> None:

@@ -122,6 +122,19 @@ def test_wilson_interval_matches_hand_computed_values() -> None:
         assert got == pytest.approx((low, high), abs=5e-5), (k, n)
 
 
+def test_a_stage_without_stop_spends_its_budget_and_is_judged_as_motor(tmp_path) -> None:
+    s1, _ = stage_texts("q", trials=1, pattern_measures=True)
+    text = tiny_study("nostop", (5,), "q1", write(tmp_path, "q1", s1), 4)
+    text = text.replace("criterion = 1", "criterion = 0\nstop = false")
+    study = st.study_from_text(text, str(write(tmp_path, "nostop", text)))
+    (result,) = st.run_study(study, tmp_path / "s", say=lambda _: None)
+    assert result["epochs"] == 4 and result["checks"] == 0 and result["stopped_by_check"] is None
+    assert not (tmp_path / "s" / "seed-5" / "q1.checks.json").exists()
+    (judged,) = result["test"]["checks"]  # stage 0: every pair of every lifetime in an arm
+    assert judged["name"] == "pairs_reach_an_arm" and judged["threshold"] == 1.0
+    assert judged["passed"] == (judged["value"] >= 1.0) == result["met"]
+
+
 def test_bad_study_files_are_named(tmp_path) -> None:
     good = _study(tmp_path).text
     for old, new, match in (
@@ -130,6 +143,7 @@ def test_bad_study_files_are_named(tmp_path) -> None:
         ('"stage:q1"', '"stage:q9"', "no earlier stage 'q9'"),
         ("[test]", "[test]\nfoo = 1", r"\[test\]"),
         ('name = "tiny"', 'nme = "tiny"', "tiny-study.toml:3: unknown study key 'nme'"),
+        ("trials = 1", 'trials = 1\nstop = "no"', "stop must be true or false"),
     ):
         with pytest.raises(ExperimentError, match=match):
             st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))

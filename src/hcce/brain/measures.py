@@ -8,7 +8,13 @@ state sums ``[2, N]`` and counts, E_c's per-pair buffer, and ``[2·T]`` per-pair
 - eq. (4)–(6) ``E = (v_u/m_u + v_v/m_v) · min(Σ_{p^u>p^v}(p^u − p^v), Σ_{p^v>p^u}(p^v − p^u))
   / (N/2)``, with the states and steps of E_wm (PFC: cue left/right, delay + response),
   E_c (PM: the pair's choice left/right, response) and E_r (VTA: the arm rewarded, reward steps);
-- progress (ours, tie-breaking): the mean over pairs of each pair's furthest path progress.
+- progress (ours, tie-breaking): the mean over pairs of each pair's furthest path progress;
+- lean (ours, tie-breaking): how far the robot's path leans to the pair's correct side before
+  it chooses, ``0.5 + 0.5 · mean(s · x / arm_reach)`` over the sample, delay and response
+  steps (s = −1 when the correct arm is the left one, +1 the right one; under `any`, the cue
+  side), so 0.5 for a path that ignores the cue. It is graded where E_tr is 0: a robot that
+  always turns the same way scores E_tr = 0 whatever it does, but one whose path bends even a
+  little towards the cued side scores above 0.5.
 
 API: ``acc = init_accumulator(config, n_neurons)``; per step ``acc = update(acc, info,
 activations)`` with the world step's ``info`` (only :data:`RECORD_KEYS` are read; extra keys are
@@ -35,7 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from hcce.world.config import WorldConfig
-from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, RESPONSE, REWARD, RIGHT
+from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, PARKED, RESPONSE, REWARD, RIGHT
 
 # The keys of a world step's ``info`` that :func:`update` reads.
 RECORD_KEYS = (
@@ -50,6 +56,7 @@ RECORD_KEYS = (
     "bump",
     "progress",
     "pair_end",
+    "pos",
 )
 MEASURES = ("E_tr", "E_wm", "E_c", "E_r")
 
@@ -67,6 +74,7 @@ class MeasureConfig:
     trials: int = 6  # T
     pair_steps: int = 200  # M
     reward_steps: int = 10
+    arm_reach: float = 0.35  # lean: lateral positions are divided by it
     wm_agent: str | None = "PFC"
     c_agent: str | None = "PM"
     r_agent: str | None = "VTA"
@@ -79,6 +87,8 @@ class MeasureConfig:
                 raise ValueError(f"MeasureConfig.{name} must be an int >= 1, got {value!r}")
         if not self.eps > 0:
             raise ValueError(f"MeasureConfig.eps must be > 0, got {self.eps}")
+        if not self.arm_reach > 0:
+            raise ValueError(f"MeasureConfig.arm_reach must be > 0, got {self.arm_reach}")
         for name in ("wm_agent", "c_agent", "r_agent"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, str) or not value):
@@ -88,7 +98,10 @@ class MeasureConfig:
     def for_world(cls, world: WorldConfig, **kwargs: Any) -> MeasureConfig:
         """The measure config matching a world's T, M and reward steps."""
         sizes = dict(
-            trials=world.trials, pair_steps=world.pair_steps, reward_steps=world.reward_steps
+            trials=world.trials,
+            pair_steps=world.pair_steps,
+            reward_steps=world.reward_steps,
+            arm_reach=world.maze.arm_reach,
         )
         return cls(**{**sizes, **kwargs})
 
@@ -141,6 +154,8 @@ class Acc:
     pair_rewarded: jax.Array  # bool [2T]: the pair ended in a correct arm
     pair_cue_side: jax.Array  # int32 [2T]
     pair_correct_side: jax.Array  # int32 [2T]: LEFT / RIGHT / BOTH
+    lean_sum: jax.Array  # float32 (): sum of s · x / arm_reach over the steps before a choice
+    lean_steps: jax.Array  # int32 (): how many steps that sum has
     wm: PatternAcc | None
     c: ChoiceAcc | None
     r: PatternAcc | None
@@ -176,6 +191,8 @@ def init_accumulator(
         pair_rewarded=jnp.zeros((p,), bool),
         pair_cue_side=jnp.full((p,), -1, i32),
         pair_correct_side=jnp.full((p,), -1, i32),
+        lean_sum=jnp.zeros((), jnp.float32),
+        lean_steps=jnp.zeros((), i32),
         wm=None if config.wm_agent is None else _pattern(_size(n_neurons, config.wm_agent)),
         c=None
         if config.c_agent is None
@@ -223,21 +240,27 @@ def update(acc: Acc, record: Mapping[str, jax.Array], activations: Mapping[str, 
     reward = jnp.asarray(record["reward"], jnp.float32)
     progress = jnp.asarray(record["progress"], jnp.float32)
     sided = (choice == LEFT) | (choice == RIGHT)  # an end zone, not NO_CHOICE
+    cue_side = jnp.asarray(record["cue_side"], jnp.int32)
+    correct = jnp.asarray(record["correct_side"], jnp.int32)
+    side = jnp.where(correct == BOTH, cue_side, correct)  # as eq. (3) counts a pair
+    sign = jnp.where(side == RIGHT, 1.0, jnp.where(side == LEFT, -1.0, 0.0))
+    before = valid & (phase != REWARD) & (phase != PARKED) & (sign != 0.0)
+    x = jnp.asarray(record["pos"], jnp.float32)[0]
     new = dict(
+        lean_sum=acc.lean_sum + jnp.where(before, sign * x / cfg.arm_reach, 0.0),
+        lean_steps=acc.lean_steps + before.astype(jnp.int32),
         bumps=acc.bumps + (jnp.asarray(record["bump"]).astype(bool) & valid).astype(jnp.int32),
         pair_reward=acc.pair_reward + jnp.where(hot, reward, 0.0),
         pair_progress=jnp.where(hot, jnp.maximum(acc.pair_progress, progress), acc.pair_progress),
         pair_choice=jnp.where(hot, choice, acc.pair_choice),
         pair_rewarded=jnp.where(hot, jnp.asarray(record["rewarded"], bool), acc.pair_rewarded),
-        pair_cue_side=jnp.where(hot, jnp.asarray(record["cue_side"], jnp.int32), acc.pair_cue_side),
-        pair_correct_side=jnp.where(
-            hot, jnp.asarray(record["correct_side"], jnp.int32), acc.pair_correct_side
-        ),
+        pair_cue_side=jnp.where(hot, cue_side, acc.pair_cue_side),
+        pair_correct_side=jnp.where(hot, correct, acc.pair_correct_side),
     )
     if acc.wm is not None:  # eq. (4): cue side, delay and response steps
         a = _read(activations, cfg.wm_agent, acc.wm.sums.shape[-1])
         on = valid & ((phase == DELAY) | (phase == RESPONSE))
-        new["wm"] = _add(acc.wm, jnp.asarray(record["cue_side"], jnp.int32), on, a)
+        new["wm"] = _add(acc.wm, cue_side, on, a)
     if acc.c is not None:  # eq. (5): response steps, assigned to the side chosen at the choice
         a = _read(activations, cfg.c_agent, acc.c.buffer.shape[-1])
         resp = valid & (phase == RESPONSE)
@@ -272,7 +295,7 @@ def pattern_measure(sums: jax.Array, counts: jax.Array, eps: float = 1e-6) -> ja
 def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Array]:
     """The measures of the lifetime (works on one accumulator or a batch with leading axes).
 
-    Keys: ``E_tr``, ``R_left``, ``R_right``, ``bumps``, ``progress``, ``correct_pairs``
+    Keys: ``E_tr``, ``R_left``, ``R_right``, ``bumps``, ``progress``, ``lean``, ``correct_pairs``
     (fraction of the 2·T pairs ending in a correct arm), ``trial_correct`` [T] (both pairs of
     the trial correct), the per-pair outcome ``pair_choice``, ``pair_rewarded``,
     ``pair_reward``, ``pair_progress``, ``pair_cue_side``, ``pair_correct_side`` [2T], and
@@ -294,6 +317,8 @@ def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Arr
         "R_right": r_right,
         "bumps": acc.bumps,
         "progress": jnp.mean(acc.pair_progress, -1),
+        "lean": 0.5
+        + 0.5 * jnp.clip(acc.lean_sum / jnp.maximum(acc.lean_steps, 1).astype(jnp.float32), -1, 1),
         "correct_pairs": jnp.mean(rewarded.astype(jnp.float32), -1),
         "trial_correct": jnp.all(rewarded.reshape(*rewarded.shape[:-1], cfg.trials, 2), -1),
         "pair_choice": acc.pair_choice,

@@ -1,4 +1,4 @@
-"""Plain NumPy oracle of the measures (model.md §5): eq. (3)–(6) and progress from a full trace.
+"""Plain NumPy oracle of the measures (model.md §5): eq. (3)–(6), progress and lean from a full trace.
 
 Written straight from docs/model.md §5 with obvious loops and float64, with no accumulator: it lists
 the steps of each state, then averages. :mod:`hcce.brain.measures` (the on-the-fly path) must
@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from hcce.brain.measures import MeasureConfig
-from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, RESPONSE, REWARD, RIGHT
+from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, PARKED, RESPONSE, REWARD, RIGHT
 
 
 def reference_pattern_measure(acts_u: np.ndarray, acts_v: np.ndarray, eps: float) -> float:
@@ -81,12 +81,25 @@ def reference_measures(
     bumps = sum(int(bool(tr["bump"][t])) for t in in_life)
     e_tr = r_left * r_right * (1.0 - np.sqrt(min(bumps / config.lifetime_steps, 1.0))) ** 3
 
+    # lean: the path's lateral position before the choice, signed towards the correct side.
+    lean, lean_steps = 0.0, 0
+    for t in in_life:
+        if tr["phase"][t] in (REWARD, PARKED):
+            continue
+        side = tr["cue_side"][t] if tr["correct_side"][t] == BOTH else tr["correct_side"][t]
+        if side in (LEFT, RIGHT):
+            sign = 1.0 if side == RIGHT else -1.0
+            lean += sign * float(tr["pos"][t][0]) / config.arm_reach
+            lean_steps += 1
+    lean = 0.5 + 0.5 * min(1.0, max(-1.0, lean / max(lean_steps, 1)))
+
     out: dict[str, np.ndarray | float] = {
         "E_tr": e_tr,
         "R_left": r_left,
         "R_right": r_right,
         "bumps": bumps,
         "progress": float(prog.mean()),
+        "lean": lean,
         "correct_pairs": float(rewarded.mean()),
         "trial_correct": np.array(
             [rewarded[2 * i] and rewarded[2 * i + 1] for i in range(config.trials)]

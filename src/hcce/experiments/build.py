@@ -6,7 +6,7 @@ CG and everything under it populations of one holding that run's champion (never
 ``seed = { run = ... }`` starts the CG and its subtree from that run's final populations,
 then they evolve. A species may override what it inherits by declaring its own source.
 Secondary scores ``"auto"`` follow docs/model.md §5: the fitness expression with every measure
-floored at 1e-3, then progress.
+floored at 1e-3, then progress, then lean.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def secondary_for(decl: SpeciesDecl) -> dict | None:
     out = {}
     for task, expr in decl.fitness.items():
         try:
-            out[task] = [floored(expr), "progress"]
+            out[task] = [floored(expr), "progress", "lean"]
         except SyntaxError as exc:
             raise ExperimentError(
                 f"species {decl.name!r}, task {task!r}: fitness expression {expr!r} does not "

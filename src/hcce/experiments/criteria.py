@@ -227,6 +227,7 @@ def wm_comparison(champion: np.ndarray, random: np.ndarray, quantile: float = 0.
 
 # What each check measures (docs/criteria.md); controls pass when they behave as expected.
 WHAT = {
+    "pairs_reach_an_arm": "pairs that end in an arm, `any` rewards (both arms correct)",
     "pairs_correct": "pairs correct under the inborn strategy's rewards",
     "wm_above_random": "mean E_wm above that quantile of random assemblies' E_wm",
     "os_success": "lifetimes correct in every trial from the third on, OS rewards",

@@ -140,7 +140,7 @@ class Evaluator:
 def measure_names(exp: Experiment) -> dict[str, Sequence[str]]:
     """Per task, the scalar measures an expression may name (for validating expressions)."""
     config = measure_config(exp)
-    names = ["E_tr", "progress", "R_left", "R_right", "bumps", "correct_pairs"]
+    names = ["E_tr", "progress", "lean", "R_left", "R_right", "bumps", "correct_pairs"]
     for agent, measure in (
         (config.wm_agent, "E_wm"),
         (config.c_agent, "E_c"),

@@ -25,7 +25,18 @@ from hcce.neural.params import build_params
 from hcce.world.protocol import strategy_schedule
 
 REPLAY_STREAM = 3  # run -> {0 epochs, 1 init, 2 champion, 3 replay} (docs/coevo.md)
-SCALARS = ("E_tr", "E_wm", "E_c", "E_r", "progress", "correct_pairs", "R_left", "R_right", "bumps")
+SCALARS = (
+    "E_tr",
+    "E_wm",
+    "E_c",
+    "E_r",
+    "progress",
+    "lean",
+    "correct_pairs",
+    "R_left",
+    "R_right",
+    "bumps",
+)
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ FORMAT = "hcce.study"
 CHECK_BASE, TEST_BASE = 1_000_000, 2_000_000
 MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
 STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
-STAGE_KEYS = {"name", "experiment", "set", "sources", "criterion", "epochs", "trials"}
+STAGE_KEYS = {"name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop"}
 RESULT_VERSION = 1
 
 
@@ -65,6 +65,7 @@ class Stage:
     criterion: int = 1
     epochs: int = 80
     trials: int | None = None  # lifetime length of checks and test (stage 2: 6, the paper's)
+    stop: bool = True  # stop at the first check met; False: spend the whole budget, no checks
 
 
 @dataclass(frozen=True)
@@ -123,6 +124,9 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
         if criterion > 2:
             raise ExperimentError(f"{where_}: criterion must be 0, 1 or 2, got {criterion}")
         trials = entry.get("trials", 6 if criterion == 2 else None)
+        stop = entry.get("stop", True)
+        if not isinstance(stop, bool):
+            raise ExperimentError(f"{where_}: stop must be true or false, got {stop!r}")
         stages.append(
             Stage(
                 name=name,
@@ -132,6 +136,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 criterion=criterion,
                 epochs=_int(entry.get("epochs", 80), "epochs", where_, 1),
                 trials=None if trials is None else _int(trials, "trials", where_, 1),
+                stop=stop,
             )
         )
         if stages[-1].epochs > MAX_EPOCHS:
@@ -233,7 +238,7 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     start = time.perf_counter()
 
     def stop(state, engine, evaluate) -> bool:
-        if state.epoch == 0 or state.epoch % study.check_every:
+        if not stage.stop or state.epoch == 0 or state.epoch % study.check_every:
             return False
         if state.epoch not in checks:  # a resumed run asks again where it stopped
             champ = _champion_of(exp, engine, state, evaluate, f"{out} epoch {state.epoch}")
