@@ -237,6 +237,7 @@ MEASURE_MEANING = {
     "R_right": "reward share in pairs whose correct arm is the right",
     "correct_pairs": "fraction of pairs ending in the correct arm",
     "progress": "how far along the path to an end zone, 1 = an arm reached",
+    "lean": "how far the path leans to the correct side before the choice, 0.5 = not at all",
     "bumps": "wall contacts per lifetime",
 }
 # assembly-steps/s of the native kernel on 2 CPU cores, stage-2 model (docs/performance.md):

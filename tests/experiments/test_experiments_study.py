@@ -135,6 +135,17 @@ def test_a_stage_without_stop_spends_its_budget_and_is_judged_as_motor(tmp_path)
     assert judged["passed"] == (judged["value"] >= 1.0) == result["met"]
 
 
+def test_an_ungated_stage_lets_the_chain_go_on_and_the_chain_fail(tmp_path) -> None:
+    study = _study(tmp_path, seeds=(3,), epochs=2)  # q1 unmet in 2 epochs (test above)
+    text = study.text.replace("epochs = 2\n[[stage]]", "epochs = 2\ngate = false\n[[stage]]")
+    study = st.study_from_text(text, str(write(tmp_path, "ungated", text)))
+    first, second = st.run_study(study, tmp_path / "s", say=lambda _: None)
+    assert not first["met"] and second["stage"] == "q2"  # q2 ran, seeded from the unmet q1
+    rates = st.collect(study, tmp_path / "s")["rates"]
+    assert rates["q2"]["runs"] == 1 and rates["chain"]["runs"] == 1
+    assert rates["chain"]["met"] == 0  # whatever q2 did, the chain failed at q1
+
+
 def test_bad_study_files_are_named(tmp_path) -> None:
     good = _study(tmp_path).text
     for old, new, match in (

@@ -1,4 +1,4 @@
-"""Plain NumPy oracle of the measures (model.md §5): eq. (3)–(6), progress and lean from a full trace.
+"""Plain NumPy oracle of the measures (model.md §5): eq. (3)–(6), progress, lean, from a trace.
 
 Written straight from docs/model.md §5 with obvious loops and float64, with no accumulator: it lists
 the steps of each state, then averages. :mod:`hcce.brain.measures` (the on-the-fly path) must

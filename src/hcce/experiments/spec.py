@@ -18,7 +18,7 @@ and, for a redesign, which species are frozen or seeded from which earlier run (
     members = ["PPC", "distance->PPC", "light->PPC"]
     size = 30
     fitness = { any = "E_tr" } # task -> expression (coevo's safe language)
-    secondary = "auto"         # docs/model.md §5: floored fitness, then progress
+    secondary = "auto"         # docs/model.md §5: floored fitness, then progress, then lean
     seed = { run = "motor" }   # initial population from that run (subtree included)
     frozen = "one"             # with from = "wm-ss": that run's champion, never varied
 

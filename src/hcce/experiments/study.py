@@ -17,6 +17,8 @@ A study file (TOML)::
     sources = { motor = "shipped:motor" }   # or "stage:NAME": the same seed's earlier stage
     criterion = 1                 # 0 motor, 1 working memory, 2 learning from reward
     epochs = 80                   # the budget
+    stop = true                   # false: spend the whole budget, no checks
+    gate = true                   # false: the next stage runs even if this one is unmet
 
 Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
 at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
@@ -52,7 +54,9 @@ FORMAT = "hcce.study"
 CHECK_BASE, TEST_BASE = 1_000_000, 2_000_000
 MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
 STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
-STAGE_KEYS = {"name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop"}
+STAGE_KEYS = {
+    "name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop", "gate",
+}  # fmt: skip
 RESULT_VERSION = 1
 
 
@@ -66,6 +70,7 @@ class Stage:
     epochs: int = 80
     trials: int | None = None  # lifetime length of checks and test (stage 2: 6, the paper's)
     stop: bool = True  # stop at the first check met; False: spend the whole budget, no checks
+    gate: bool = True  # an unmet stage ends its seed's chain; False: the next stage runs anyway
 
 
 @dataclass(frozen=True)
@@ -124,9 +129,10 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
         if criterion > 2:
             raise ExperimentError(f"{where_}: criterion must be 0, 1 or 2, got {criterion}")
         trials = entry.get("trials", 6 if criterion == 2 else None)
-        stop = entry.get("stop", True)
-        if not isinstance(stop, bool):
-            raise ExperimentError(f"{where_}: stop must be true or false, got {stop!r}")
+        stop, gate = entry.get("stop", True), entry.get("gate", True)
+        for label, value in (("stop", stop), ("gate", gate)):
+            if not isinstance(value, bool):
+                raise ExperimentError(f"{where_}: {label} must be true or false, got {value!r}")
         stages.append(
             Stage(
                 name=name,
@@ -137,6 +143,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 epochs=_int(entry.get("epochs", 80), "epochs", where_, 1),
                 trials=None if trials is None else _int(trials, "trials", where_, 1),
                 stop=stop,
+                gate=gate,
             )
         )
         if stages[-1].epochs > MAX_EPOCHS:
@@ -330,7 +337,8 @@ def run_chain(
     say: Callable[[str], None] = print,
 ) -> list[dict]:
     """One seed's chain of stages (those named in ``stages``, default all), stopping at its
-    first stage that fails."""
+    first stage that fails (unless that stage's ``gate`` is off: a screen of a later stage
+    that must run whatever its source's own result)."""
     results = []
     for stage in study.stages:
         if stages and stage.name not in stages:
@@ -338,7 +346,7 @@ def run_chain(
         result = run_stage(study, Path(study_dir), seed, stage, say)
         results.append(result)
         say(_result_line(result))
-        if not result["met"]:
+        if not result["met"] and stage.gate:
             break
     return results
 
@@ -415,18 +423,21 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
 def collect(study: Study, study_dir: str | Path) -> dict:
     """Every stage result on disk and the success rates: per stage over the seeds whose run of
     it has ended, and for the whole chain over the seeds whose chain has ended (all stages
-    met, or one failed: a chain stops at its first failure)."""
+    met, or one failed: a chain stops at its first failure, or goes on past an ungated one
+    and then counts as failed)."""
     study_dir = Path(study_dir)
     rows, chain_k, chain_n = [], 0, 0
     for seed in study.seeds:
+        all_met = True
         for i, stage in enumerate(study.stages):
             result = _read_json(study_dir / f"seed-{seed}" / f"{stage.name}.json")
             if result is None:
                 break  # still to run
             rows.append(result)
-            if not result["met"] or i == len(study.stages) - 1:
+            all_met &= bool(result["met"])
+            if (not result["met"] and stage.gate) or i == len(study.stages) - 1:
                 chain_n += 1
-                chain_k += bool(result["met"])
+                chain_k += all_met
                 break
     rates = {}
     for stage in study.stages:
