@@ -227,19 +227,6 @@ def bench(
         module.run(quick=quick, console=console)
 
 
-# What each measure says, printed once beside its value (docs/model.md §5).
-MEASURE_MEANING = {
-    "E_tr": "reward on both sides times the bump penalty, eq. 3",
-    "E_wm": "working memory: the wm agent's contrast between cue left and right, eq. 4",
-    "E_c": "choice: the choice agent's contrast between the two answers, eq. 5",
-    "E_r": "reward: the reward agent's contrast between the two arms' rewards, eq. 6",
-    "R_left": "reward share in pairs whose correct arm is the left",
-    "R_right": "reward share in pairs whose correct arm is the right",
-    "correct_pairs": "fraction of pairs ending in the correct arm",
-    "progress": "how far along the path to an end zone, 1 = an arm reached",
-    "lean": "how far the path leans to the correct side before the choice, 0.5 = not at all",
-    "bumps": "wall contacts per lifetime",
-}
 # assembly-steps/s of the native kernel on 2 CPU cores, stage-2 model (docs/performance.md):
 # the rate validate's wall-time estimate assumes
 ESTIMATE_RATE = 200_000
@@ -485,8 +472,10 @@ def replay(
         table.add_row(str(k), *("✓" if c else "·" for c in row))
     table.add_row("success", *(f"{x:.0%}" for x in success))
     console.print(table)
+    from hcce.brain.measures import BY_NAME
+
     for m, v in numbers["measures"].items():
-        meaning = MEASURE_MEANING.get(m, "")
+        meaning = BY_NAME[m].meaning if m in BY_NAME else ""
         console.print(f"  {m}: {v:.4g}" + (f"  ({meaning})" if meaning else ""), highlight=False)
     _print_builds(result.build, numbers["champion_build"])
     for path, what in ((trace, "trace"), (figure, "figure")):

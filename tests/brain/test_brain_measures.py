@@ -18,6 +18,7 @@ from hcce.brain.measures import (
     finalize,
     init_accumulator,
     pattern_measure,
+    scalar_names,
     update,
 )
 from hcce.brain.measures_reference import reference_measures, reference_pattern_measure
@@ -155,6 +156,16 @@ def test_lean_by_hand() -> None:
     cued = [dict(cue=c, correct=BOTH, at=8, side=c, x=0.07 * (1 if c == R else -1)) for c in (L, R)]
     trace = hand_trace(CFG, cued * 2)
     check(trace, hand_acts(trace, flat()), dict(lean=0.6))
+
+
+@pytest.mark.parametrize("off", [(), ("c_agent", "r_agent")])
+def test_the_catalog_lists_exactly_the_scalars_finalize_returns(off) -> None:
+    config = CFG if not off else MeasureConfig(**{**vars(CFG), **dict.fromkeys(off)})
+    sizes = tuple((a, n) for a, n in SIZES if a in config.agents)
+    trace = hand_trace(config, PAIRS)
+    fast, ref = both(trace, hand_acts(trace, flat()), config, sizes)
+    for out in (fast, ref):
+        assert {k for k, v in out.items() if np.ndim(v) == 0} == set(scalar_names(config))
 
 
 def test_one_hot_patterns_by_hand() -> None:

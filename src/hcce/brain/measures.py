@@ -58,7 +58,53 @@ RECORD_KEYS = (
     "pair_end",
     "pos",
 )
-MEASURES = ("E_tr", "E_wm", "E_c", "E_r")
+
+
+@dataclasses.dataclass(frozen=True)
+class Measure:
+    """One scalar measure of a lifetime, as fitness expressions, logs and reports name it."""
+
+    name: str
+    meaning: str  # one line, printed beside its value
+    agent: str | None = None  # the MeasureConfig field naming the agent it reads (off with it)
+    pattern: bool = False  # one of eq. (3)-(6): a panel of the fitness figure
+
+
+# The one list of scalar measures (``finalize`` returns them and per-pair/per-trial arrays).
+CATALOG = (
+    Measure("E_tr", "reward on both sides times the bump penalty, eq. 3", pattern=True),
+    Measure(
+        "E_wm",
+        "working memory: the wm agent's contrast between cue left and right, eq. 4",
+        agent="wm_agent",
+        pattern=True,
+    ),
+    Measure(
+        "E_c",
+        "choice: the choice agent's contrast between the two answers, eq. 5",
+        agent="c_agent",
+        pattern=True,
+    ),
+    Measure(
+        "E_r",
+        "reward: the reward agent's contrast between the two arms' rewards, eq. 6",
+        agent="r_agent",
+        pattern=True,
+    ),
+    Measure("progress", "how far along the path to an end zone, 1 = an arm reached"),
+    Measure("lean", "how far the path leans to the correct side before choosing, 0.5 = not at all"),
+    Measure("correct_pairs", "fraction of pairs ending in the correct arm"),
+    Measure("R_left", "reward share in pairs whose correct arm is the left"),
+    Measure("R_right", "reward share in pairs whose correct arm is the right"),
+    Measure("bumps", "wall contacts per lifetime"),
+)
+BY_NAME = {m.name: m for m in CATALOG}
+MEASURES = tuple(m.name for m in CATALOG if m.pattern)  # eq. (3)-(6)
+
+
+def scalar_names(config: MeasureConfig) -> tuple[str, ...]:
+    """The scalar measures a lifetime under ``config`` has (those of switched-off agents not)."""
+    return tuple(m.name for m in CATALOG if m.agent is None or getattr(config, m.agent))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
+from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, scalar_names, update
 from hcce.brain.rollout import Reducer, RolloutConfig, compiled_bytes, run_lifetimes
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
@@ -139,13 +139,5 @@ class Evaluator:
 
 def measure_names(exp: Experiment) -> dict[str, Sequence[str]]:
     """Per task, the scalar measures an expression may name (for validating expressions)."""
-    config = measure_config(exp)
-    names = ["E_tr", "progress", "lean", "R_left", "R_right", "bumps", "correct_pairs"]
-    for agent, measure in (
-        (config.wm_agent, "E_wm"),
-        (config.c_agent, "E_c"),
-        (config.r_agent, "E_r"),
-    ):
-        if agent is not None:
-            names.append(measure)
-    return {t: tuple(names) for t in exp.tasks}
+    names = scalar_names(measure_config(exp))
+    return {t: names for t in exp.tasks}

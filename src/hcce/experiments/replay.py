@@ -18,6 +18,7 @@ import numpy as np
 from hcce import store
 from hcce.brain.backend import resolve_backend
 from hcce.brain.build_class import build_class
+from hcce.brain.measures import CATALOG
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.experiments.evaluator import make_reducer, measure_config
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
@@ -25,18 +26,7 @@ from hcce.neural.params import build_params
 from hcce.world.protocol import strategy_schedule
 
 REPLAY_STREAM = 3  # run -> {0 epochs, 1 init, 2 champion, 3 replay} (docs/coevo.md)
-SCALARS = (
-    "E_tr",
-    "E_wm",
-    "E_c",
-    "E_r",
-    "progress",
-    "lean",
-    "correct_pairs",
-    "R_left",
-    "R_right",
-    "bumps",
-)
+SCALARS = tuple(m.name for m in CATALOG)
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-PATTERN_MEASURES = ("E_tr", "E_wm", "E_c", "E_r")
+from hcce.brain.measures import MEASURES
 
 Series = Mapping[str, np.ndarray]  # {"epoch": [...], "best": [...], ...}
 
@@ -117,7 +117,7 @@ def measures_figure(measures: Mapping[str, Mapping[str, Series]]) -> Any:
     axes = fig.subplots(1, len(tasks), squeeze=False)[0]
     for ax, task in zip(axes, tasks, strict=True):
         ms = measures[task]
-        for index, m in enumerate(PATTERN_MEASURES):
+        for index, m in enumerate(MEASURES):
             if m in ms:
                 s = ms[m]
                 marker = "o" if len(s["epoch"]) < 3 else None
