@@ -68,3 +68,23 @@ def test_checker_sees_a_violation(tmp_path: Path) -> None:
     probe = tmp_path / "probe.py"
     probe.write_text("import hcce.world.robot\nfrom hcce.coevo import engine\n")
     assert [n for n, _ in _imports(probe)] == ["hcce.world.robot", "hcce.coevo"]
+
+
+# The key tree has one home: the engine's and the evaluation's in coevo/keys.py, the world's
+# own documented streams (cue orders, jitter, step noise) in world/protocol.py.
+KEY_TREE_FILES = {"coevo/keys.py", "world/protocol.py"}
+
+
+def _derives_keys(path: Path) -> bool:
+    tree = ast.parse(path.read_text())
+    return any(isinstance(n, ast.Attribute) and n.attr == "fold_in" for n in ast.walk(tree))
+
+
+def test_keys_are_derived_in_one_place() -> None:
+    found = {p.relative_to(SRC).as_posix() for p in SRC.rglob("*.py") if _derives_keys(p)}
+    assert found == KEY_TREE_FILES
+
+
+def test_key_checker_sees_a_derivation(tmp_path: Path) -> None:
+    (tmp_path / "m.py").write_text("import jax\nk = jax.random.fold_in(jax.random.key(0), 1)\n")
+    assert _derives_keys(tmp_path / "m.py")

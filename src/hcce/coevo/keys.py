@@ -8,12 +8,14 @@
     │         ├─ fold_in(epoch, 0) = operators   ─┐ per species: numpy PCG64 seeded by
     │         ├─ fold_in(epoch, 1) = coverage    ─┘ SeedSequence([*key_data, crc32(name)])
     │         │     (coverage base of the first epoch: branch id COVERAGE_BASE)
-    │         └─ fold_in(epoch, 2) = evaluation  (handed to evaluate(); the evaluator derives
-    │                                             task -> lifetime -> pair -> step below it)
+    │         └─ fold_in(epoch, 2) = evaluation  (handed to evaluate())
+    │              └─ fold_in(·, task) -> fold_in(·, l): lifetime l of task (file order),
+    │                 :func:`lifetime_keys`; pair and step keys below it are the world's
     ├─ fold_in(run, 1) = init  → per species as above (initial populations)
     ├─ fold_in(run, 2) = champion → fold_in(champion, l): lifetime l of the champion
     │                               re-evaluation (no epoch ever uses these keys)
-    └─ fold_in(run, 3) = replay  (reserved for the run store's replays)
+    └─ fold_in(run, 3) = replay → fold_in(replay, l): lifetime l of a replay (the seed is
+                                  the replay's own, not the run's), :func:`replay_lifetime_keys`
 
 So every random choice is a function of (seed, epoch, stream, species) only: never of batch
 size, chunking or evaluation order. The species branch is the CRC-32 of the species' name,
@@ -67,7 +69,29 @@ def champion_key(seed: int, lifetime: int) -> jax.Array:
 
 
 def replay_key(seed: int) -> jax.Array:
+    """The base of a replay's lifetimes, and of an evaluation run on replay seeds."""
     return domain_key(seed, DOMAIN_REPLAY)
+
+
+def replay_lifetime_keys(seed: int, lifetimes: int) -> jax.Array:
+    """``[lifetimes]`` keys of a replay on ``seed``."""
+    base = replay_key(seed)
+    return jax.numpy.stack([jax.random.fold_in(base, i) for i in range(lifetimes)])
+
+
+def lifetime_keys(evaluation_key: jax.Array, n_tasks: int, n_lifetimes: int) -> jax.Array:
+    """``[n_tasks, n_lifetimes]`` lifetime keys under an evaluation key (the tree above)."""
+    return jax.numpy.stack(
+        [
+            jax.numpy.stack(
+                [
+                    jax.random.fold_in(jax.random.fold_in(evaluation_key, t), l)
+                    for l in range(n_lifetimes)
+                ]
+            )
+            for t in range(n_tasks)
+        ]
+    )
 
 
 def key_words(key: jax.Array) -> tuple[int, ...]:

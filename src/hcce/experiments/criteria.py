@@ -353,9 +353,8 @@ def random_wm(
 ) -> np.ndarray:
     """E_wm of ``n`` random assemblies of the champion's model (every gene uniform in [0, 1),
     as evolution starts), one lifetime each under ``strategy`` (common random numbers)."""
-    import jax
-
     from hcce.brain.backend import resolve_backend
+    from hcce.coevo.keys import replay_key
     from hcce.experiments.evaluator import Evaluator
 
     _say(f"wm_above_random: {n} random assemblies")
@@ -363,7 +362,7 @@ def random_wm(
     one = dataclasses.replace(exp, tasks={"t": (strategy,) * exp.world.n_pairs})
     rng = np.random.default_rng(seed)
     batch = {k: rng.random((n, d)) for k, d in exp.model.genome_lengths().items()}
-    key = jax.random.fold_in(jax.random.key(seed), rp.REPLAY_STREAM)
+    key = replay_key(seed)  # the replay branch of the key tree, as hcce replay's lifetimes
     return Evaluator(one, resolve_backend(backend)).run(batch, key)["t"]["E_wm"][0]
 
 

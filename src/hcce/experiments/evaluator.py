@@ -2,15 +2,11 @@
 
 ``evaluate(batch, key)`` decodes the assemblies' genomes into one batched network, puts every
 (task, lifetime) on the batch axis next to the assemblies, runs all lifetimes in one jitted
-closed-loop call (``hcce.brain.rollout``) and reduces eq. (3)–(6) on the fly. Keys below the
-coevo engine's epoch key (docs/model.md §2, fixed: shipped champions depend on it):
-
-    task key      = fold_in(epoch_key, task index)       (tasks in file order)
-    lifetime key  = fold_in(task key, lifetime index)
-    pair / step   : hcce.world (fold_in(lifetime key, ...))
-
-The same key for every assembly (common random numbers), and nothing from a genome's
-content, so results do not depend on batch order or chunking.
+closed-loop call (``hcce.brain.rollout``) and reduces eq. (3)–(6) on the fly. The lifetime
+keys under the epoch's evaluation key are the key tree's (:func:`hcce.coevo.keys.lifetime_keys`:
+task, then lifetime; pair and step keys are the world's). The same key for every assembly
+(common random numbers), and nothing from a genome's content, so results do not depend on
+batch order or chunking.
 """
 
 from __future__ import annotations
@@ -25,6 +21,7 @@ import numpy as np
 
 from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, scalar_names, update
 from hcce.brain.rollout import Reducer, RolloutConfig, compiled_bytes, run_lifetimes
+from hcce.coevo.keys import lifetime_keys
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
 
@@ -52,21 +49,6 @@ def _reducer(config: MeasureConfig, n_neurons: tuple[tuple[str, int], ...]) -> R
         init=lambda: init_accumulator(config, sizes),
         update=update,
         finalize=lambda acc: finalize(acc, config),
-    )
-
-
-def lifetime_keys(epoch_key: jax.Array, n_tasks: int, n_lifetimes: int) -> jax.Array:
-    """``[n_tasks, n_lifetimes]`` keys of the fixed tree above."""
-    return jnp.stack(
-        [
-            jnp.stack(
-                [
-                    jax.random.fold_in(jax.random.fold_in(epoch_key, t), l)
-                    for l in range(n_lifetimes)
-                ]
-            )
-            for t in range(n_tasks)
-        ]
     )
 
 

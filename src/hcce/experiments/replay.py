@@ -2,7 +2,7 @@
 record, for the CLI's ``hcce replay`` and for figures (docs/model.md §5, §7; the paper's Figs. 5–6).
 
 Replay keys come from their own stream, never used by an epoch or by champion selection:
-``lifetime key = fold_in(fold_in(key(seed), REPLAY_STREAM), lifetime)``.
+the replay branch of the key tree (:func:`hcce.coevo.keys.replay_lifetime_keys`).
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from hcce.brain.backend import resolve_backend
 from hcce.brain.build_class import build_class
 from hcce.brain.measures import CATALOG
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
+from hcce.coevo.keys import replay_lifetime_keys
 from hcce.experiments.evaluator import make_reducer, measure_config
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
 from hcce.neural.params import build_params
 from hcce.world.protocol import strategy_schedule
 
-REPLAY_STREAM = 3  # run -> {0 epochs, 1 init, 2 champion, 3 replay} (docs/coevo.md)
 SCALARS = tuple(m.name for m in CATALOG)
 
 
@@ -117,8 +117,7 @@ def replay(
     names = [a.name for a in exp.model.agents]
     k = lifetimes
     params = build_params(exp.model, {n: np.tile(g, (k, 1)) for n, g in champion.genomes.items()})
-    base = jax.random.fold_in(jax.random.key(seed), REPLAY_STREAM)
-    keys = jnp.stack([jax.random.fold_in(base, i) for i in range(k)])
+    keys = replay_lifetime_keys(seed, k)
     mask = np.zeros((k, len(names)), np.float32)
     for agent in lesion:
         mask[:, names.index(agent)] = 1.0
