@@ -94,7 +94,24 @@ def test_auto_secondary_score() -> None:
     assert floored("E_tr * sqrt(E_wm)") == "max(E_tr, 0.001) * sqrt(max(E_wm, 0.001))"
     exp = experiment_from_text(STAGE_1, "s1.toml")
     top = next(d for d in exp.species if d.name == "top")
-    assert secondary_for(top) == {"ss": ["max(E_tr, 0.001)", "progress"]}
+    assert secondary_for(top) == {"ss": ["max(E_tr, 0.001)", "progress", "lean"]}
+
+
+def test_each_genome_is_decoded_once_and_repeated_bit_for_bit() -> None:
+    import jax
+    import numpy as np
+
+    from hcce.experiments.evaluator import tiled_params
+    from hcce.neural.params import build_params
+
+    exp = experiment_from_text(STAGE_1, "s1.toml")
+    rng = np.random.default_rng(1)
+    batch = {n: rng.random((5, d)) for n, d in exp.model.genome_lengths().items()}
+    once = tiled_params(exp.model, batch, 3)
+    tiled = build_params(exp.model, {n: np.tile(g, (3, 1)) for n, g in batch.items()})
+    assert jax.tree.structure(once) == jax.tree.structure(tiled)
+    for a, b in zip(jax.tree.leaves(once), jax.tree.leaves(tiled), strict=True):
+        assert np.array_equal(np.asarray(a), np.asarray(b)) and np.asarray(a).shape[0] == 15
 
 
 @pytest.mark.parametrize(

@@ -52,6 +52,16 @@ def _reducer(config: MeasureConfig, n_neurons: tuple[tuple[str, int], ...]) -> R
     )
 
 
+def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):
+    """The network parameters of K genomes, repeated ``reps`` times along the batch axis
+    (row ``r·K + i`` is genome i): each genome is decoded once, whatever the number of tasks
+    and lifetimes it lives. Decoding is row by row, so this equals decoding tiled genomes."""
+    params = build_params(model, genomes)
+    if reps == 1:
+        return params
+    return jax.tree.map(lambda x: np.tile(np.asarray(x), (reps,) + (1,) * (np.ndim(x) - 1)), params)
+
+
 @dataclass(frozen=True)
 class Evaluator:
     """A callable ``evaluate(batch, key) -> {task: {measure: [K]}}`` for one experiment."""
@@ -84,8 +94,7 @@ class Evaluator:
         tasks = list(exp.tasks)
         k = next(iter(batch.values())).shape[0]
         reps = len(tasks) * self.lifetimes
-        genomes = {name: np.tile(np.asarray(g), (reps, 1)) for name, g in batch.items()}
-        params = build_params(exp.model, genomes)
+        params = tiled_params(exp.model, batch, reps)
         keys = lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1)  # one per group of k
         schedule = np.repeat(
             np.array([exp.tasks[t] for t in tasks], np.int32), self.lifetimes * k, 0

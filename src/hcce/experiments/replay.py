@@ -21,9 +21,8 @@ from hcce.brain.build_class import build_class
 from hcce.brain.measures import CATALOG
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.coevo.keys import replay_lifetime_keys
-from hcce.experiments.evaluator import make_reducer, measure_config
+from hcce.experiments.evaluator import make_reducer, measure_config, tiled_params
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
-from hcce.neural.params import build_params
 from hcce.world.protocol import strategy_schedule
 
 SCALARS = tuple(m.name for m in CATALOG)
@@ -116,7 +115,8 @@ def replay(
     schedule = check_replay(champion, task, lesion)
     names = [a.name for a in exp.model.agents]
     k = lifetimes
-    params = build_params(exp.model, {n: np.tile(g, (k, 1)) for n, g in champion.genomes.items()})
+    genomes = {n: np.asarray(g).reshape(1, -1) for n, g in champion.genomes.items()}
+    params = tiled_params(exp.model, genomes, k)
     keys = replay_lifetime_keys(seed, k)
     mask = np.zeros((k, len(names)), np.float32)
     for agent in lesion:
