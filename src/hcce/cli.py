@@ -424,7 +424,7 @@ def replay(
     import numpy as np
 
     from hcce.experiments import replay as rp
-    from hcce.experiments.criteria import parse_task
+    from hcce.experiments.criteria import parse_task, success_rate, trial_success
     from hcce.viz.criteria import trial_label
 
     _writable(trace, "--trace")
@@ -441,15 +441,15 @@ def replay(
               "compiles: up to a minute)")  # fmt: skip
     result = rp.replay(champ, schedule, lifetimes, seed, tuple(lesion), brain, trace=True)
     label = result.task if isinstance(schedule, str) else task  # os:6,ss:6, not os>os>...
-    success = result.trial_correct.mean(0)
-    later = result.trial_correct[:, 2:].all(1).mean() if result.trial_correct.shape[1] > 2 else None
+    success = trial_success(result.trial_correct)
+    later = success_rate(result.trial_correct, from_trial=3)
     numbers = {
         "champion": champ.source,
         "task": label,
         "lesion": list(lesion),
         "lifetimes": lifetimes,
-        "trial_success": [float(x) for x in success],
-        "all_trials_from_third": None if later is None else float(later),
+        "trial_success": success,
+        "all_trials_from_third": later,
         "measures": {m: float(v.mean()) for m, v in result.measures.items()},
         "build": result.build,
         "champion_build": rp.champion_build(champ),

@@ -260,6 +260,7 @@ def _agent_kinds(exp: Any) -> list[tuple[str, str]]:
 def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, str]:
     """(activation section, trial section) from one replay per task."""
     from hcce.experiments import replay as rp
+    from hcce.experiments.criteria import success_rate, trial_success
     from hcce.viz.activity import KINDS, heatmap_figure, state_patterns
     from hcce.viz.trials import trial_figure
 
@@ -282,10 +283,10 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
         trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
         n_trials = correct.shape[1]
         rows = [(k, *("✓" if c else "·" for c in row)) for k, row in enumerate(correct)]
-        rows.append(("success", *(f"{x:.0%}" for x in correct.mean(0))))
+        rows.append(("success", *(f"{x:.0%}" for x in trial_success(correct))))
         trials.append(h.table(("lifetime", *(f"trial {t + 1}" for t in range(n_trials))), rows))
-        if n_trials > 2:
-            frac = correct[:, 2:].all(1).mean()
+        frac = success_rate(correct, from_trial=3)
+        if frac is not None:
             trials.append(f"<p>Correct in every trial from the third on: {frac:.0%} of "
                           f"{lifetimes} lifetimes.</p>")  # fmt: skip
         means = {m: float(v.mean()) for m, v in res.measures.items()}
