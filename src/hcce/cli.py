@@ -425,7 +425,7 @@ def replay(
 
     from hcce.experiments import replay as rp
     from hcce.experiments.criteria import parse_task, success_rate, trial_success
-    from hcce.viz.criteria import trial_label
+    from hcce.viz.criteria import trial_table
 
     _writable(trace, "--trace")
     _writable(figure, "--figure")
@@ -464,13 +464,12 @@ def replay(
         print(json.dumps(numbers))
         return
     table = Table(title=f"{champ.source}: {label.upper()} rewards, {lifetimes} lifetimes")
-    table.add_column("lifetime")
-    n_trials = result.trial_correct.shape[1]
-    for t in range(n_trials):
-        table.add_column(trial_label(t, n_trials), justify="center")
-    for k, row in enumerate(result.trial_correct):
-        table.add_row(str(k), *("✓" if c else "·" for c in row))
-    table.add_row("success", *(f"{x:.0%}" for x in success))
+    header, rows = trial_table(result.trial_correct, success)
+    table.add_column(header[0])
+    for head in header[1:]:
+        table.add_column(head, justify="center")
+    for row in rows:
+        table.add_row(*row)
     console.print(table)
     from hcce.brain.measures import BY_NAME
 

@@ -164,3 +164,13 @@ def test_species_tree_figure_places_every_species() -> None:
     colour = lambda n: boxes[f"species:{n}"].get_bbox_patch().get_facecolor()  # noqa: E731
     assert colour("A") == colour("G") != colour("SC") != colour("B")
     assert sorted(t.get_text() for t in fig.axes[0].texts if not t.get_gid()) == ["1", "3"]
+
+
+def test_the_per_trial_table_by_hand() -> None:
+    from hcce.viz.criteria import trial_table
+
+    header, rows = trial_table([[True, False], [True, True]], [1.0, 0.5])
+    assert header == ["lifetime", "trial 1", "trial 2"]
+    assert rows == [["0", "✓", "·"], ["1", "✓", "✓"], ["success", "100%", "50%"]]
+    header, _ = trial_table([[True] * 12], [1.0] * 12)  # past six trials: numbers only
+    assert header[1:3] == ["1", "2"] and header[-1] == "12"

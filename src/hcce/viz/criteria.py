@@ -4,6 +4,10 @@ and as Markdown for docs (``--markdown``). Plain text; nothing is plotted."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import numpy as np
+
 from hcce.brain.build_class import describe
 
 
@@ -35,6 +39,16 @@ def trial_label(index: int, trials: int) -> str:
     """Column head of trial ``index`` (from 0) of ``trials``: past six trials only the number,
     so that 12 trial columns fit an 80-column terminal."""
     return f"trial {index + 1}" if trials <= 6 else str(index + 1)
+
+
+def trial_table(trial_correct, success: Sequence[float]) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of a replay's per-trial table: a row per lifetime (✓ correct, · not),
+    then the per-trial success row; for the terminal and the HTML report alike."""
+    correct = np.asarray(trial_correct, bool)
+    n = correct.shape[1]
+    header = ["lifetime", *(trial_label(t, n) for t in range(n))]
+    rows = [[str(k), *("✓" if c else "·" for c in row)] for k, row in enumerate(correct)]
+    return header, [*rows, ["success", *(f"{x:.0%}" for x in success)]]
 
 
 def tables(result: dict, compact: bool = False) -> list[tuple[str, list[str], list[list[str]]]]:

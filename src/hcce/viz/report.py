@@ -262,6 +262,7 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
     from hcce.experiments import replay as rp
     from hcce.experiments.criteria import success_rate, trial_success
     from hcce.viz.activity import KINDS, heatmap_figure, state_patterns
+    from hcce.viz.criteria import trial_table
     from hcce.viz.trials import trial_figure
 
     champ = r.champion
@@ -281,10 +282,8 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
         trials.append(f"<h3>{task.upper()} rewards</h3>")
         trials.append(f"<p>Replayed on: {h.esc(describe_build(res.build))}.</p>")
         trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
-        n_trials = correct.shape[1]
-        rows = [(k, *("✓" if c else "·" for c in row)) for k, row in enumerate(correct)]
-        rows.append(("success", *(f"{x:.0%}" for x in trial_success(correct))))
-        trials.append(h.table(("lifetime", *(f"trial {t + 1}" for t in range(n_trials))), rows))
+        header, rows = trial_table(correct, trial_success(correct))
+        trials.append(h.table(header, rows))
         frac = success_rate(correct, from_trial=3)
         if frac is not None:
             trials.append(f"<p>Correct in every trial from the third on: {frac:.0%} of "
