@@ -16,6 +16,8 @@ FORBIDDEN = {
     "world": {"neural", "coevo", "brain", "experiments", "store", "parallel", "viz", "cli"},
     "brain": {"coevo", "experiments", "store", "parallel", "viz", "cli"},
     "store": {"neural", "world", "cli"},
+    # the evaluator reaches the backends as a factory passed by reference
+    "parallel": {"experiments", "store", "viz", "cli"},
 }
 # Optional heavy dependencies are imported lazily, never at module level (DESIGN §2).
 LAZY = {"matplotlib", "ray", "gymnasium"}

@@ -13,6 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
 from experiment_cases import STAGE_1, write
 from hcce import coevo, parallel
 from hcce.cli import app
+from hcce.experiments.evaluator import backend_evaluator
 from hcce.experiments.runner import prepare, resolve_experiment
 
 
@@ -24,7 +25,7 @@ def experiment(tmp_path) -> Path:
 def test_local_backend_is_the_evaluator(experiment) -> None:
     exp = resolve_experiment(experiment)
     setup = prepare(exp, {}, "jax")
-    with parallel.make_backend("local", exp, "jax") as local:
+    with parallel.make_backend("local", exp, "jax", factory=backend_evaluator) as local:
         assert local.describe()["evaluation"] == "local"
         a, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), local, 1)
     b, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), setup.evaluator, 1)
@@ -62,15 +63,16 @@ def test_engine_uses_map_when_present() -> None:
 def test_unknown_backend_and_ray_options_without_ray(experiment) -> None:
     exp = resolve_experiment(experiment)
     with pytest.raises(parallel.BackendError, match="unknown evaluation backend 'spark'"):
-        parallel.make_backend("spark", exp, "jax")
+        parallel.make_backend("spark", exp, "jax", factory=backend_evaluator)
     with pytest.raises(parallel.BackendError, match="need the ray backend"):
-        parallel.make_backend("local", exp, "jax", workers=2)
+        parallel.make_backend("local", exp, "jax", factory=backend_evaluator, workers=2)
 
 
 def test_missing_extra_is_one_line(experiment, monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(parallel.BackendError, match=r'pip install "hcce\[ray\]"'):
-        parallel.make_backend("ray", resolve_experiment(experiment), "jax")
+        exp = resolve_experiment(experiment)
+        parallel.make_backend("ray", exp, "jax", factory=backend_evaluator)
 
 
 def test_unreachable_address_is_one_line_before_any_work(experiment, tmp_path) -> None:

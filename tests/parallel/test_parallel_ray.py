@@ -14,6 +14,7 @@ ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip ins
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
 from experiment_cases import STAGE_1, write  # noqa: E402
 from hcce import coevo, parallel, store  # noqa: E402
+from hcce.experiments.evaluator import backend_evaluator  # noqa: E402
 from hcce.experiments.runner import prepare, resolve_experiment, run_experiment  # noqa: E402
 
 # ray.init forks its daemons from this process, where JAX is imported: JAX warns at the fork
@@ -105,7 +106,7 @@ def test_killed_actor_and_straggler_epochs_complete(cluster, experiment) -> None
     setup = prepare(exp, {}, "jax")
     local = coevo.init(setup.engine, seed=3)
     local, _ = coevo.run(setup.engine, local, setup.evaluator, n_epochs=3)
-    with parallel.make_backend("ray", exp, "jax", workers=2) as backend:
+    with parallel.make_backend("ray", exp, "jax", factory=backend_evaluator, workers=2) as backend:
         state = coevo.init(setup.engine, seed=3)
         state, _ = coevo.epoch(setup.engine, state, backend)  # warm: both actors compiled
         backend._ray = KillOnFirstWait(backend)
@@ -131,13 +132,15 @@ def test_version_mismatch_is_one_line(cluster, experiment, monkeypatch) -> None:
 
     monkeypatch.setattr(hcce, "__version__", "0.0.0-other")
     with pytest.raises(parallel.BackendError, match=r"runs hcce .* this driver hcce 0\.0\.0-other"):
-        parallel.make_backend("ray", resolve_experiment(experiment), "jax", workers=1)
+        exp = resolve_experiment(experiment)
+        parallel.make_backend("ray", exp, "jax", factory=backend_evaluator, workers=1)
 
 
 def test_too_many_workers(cluster, experiment) -> None:
     with pytest.raises(parallel.BackendError, match="need 6 CPUs"):
+        exp = resolve_experiment(experiment)
         parallel.make_backend(
-            "ray", resolve_experiment(experiment), "jax", workers=3, cpus_per_worker=2
+            "ray", exp, "jax", factory=backend_evaluator, workers=3, cpus_per_worker=2
         )
 
 
@@ -162,8 +165,9 @@ def test_workers_that_never_start_time_out_naming_one(
     heard = []
     exp = resolve_experiment(experiment)
     with pytest.raises(parallel.BackendError) as err:
-        parallel.make_backend("ray", exp, "jax", workers=1, gpus_per_worker=1.0,
-                              start_timeout_s=1.5, on_start=heard.append)  # fmt: skip
+        parallel.make_backend("ray", exp, "jax", factory=backend_evaluator, workers=1,
+                              gpus_per_worker=1.0, start_timeout_s=1.5,
+                              on_start=heard.append)  # fmt: skip
     message = str(err.value)
     assert "\n" not in message
     assert message.startswith("Ray worker 1 of 1 did not start within 1.5 s: its process never")

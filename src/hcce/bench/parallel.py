@@ -71,6 +71,7 @@ def measure(
     import ray
 
     from hcce import parallel
+    from hcce.experiments.evaluator import backend_evaluator
     from hcce.experiments.runner import prepare, resolve_experiment
     from hcce.experiments.spec import experiment_from_text
 
@@ -95,8 +96,9 @@ def measure(
         for workers in (1, 2):
             name = f"ray, {workers} worker{'s' if workers > 1 else ''}"
             with parallel.make_backend(
-                "ray", exp, setup.backend, workers=workers, cpus_per_worker=cpus // workers
-            ) as backend:
+                "ray", exp, setup.backend, factory=backend_evaluator, workers=workers,
+                cpus_per_worker=cpus // workers,
+            ) as backend:  # fmt: skip
                 seconds[name], logs[name] = _epoch_seconds(setup, backend, repeats)
     finally:
         if own:

@@ -128,6 +128,18 @@ class Evaluator:
         return out
 
 
+def backend_evaluator(experiment: Experiment | str, brain: str, lifetimes: int) -> Evaluator:
+    """The evaluator an evaluation backend builds (:func:`hcce.parallel.make_backend`'s
+    ``factory``, passed by reference): from the experiment here, or from its text on a Ray
+    worker; ``brain`` (auto, jax, native) is resolved where it runs."""
+    from hcce.brain.backend import resolve_backend
+    from hcce.experiments.spec import experiment_from_text
+
+    if isinstance(experiment, str):
+        experiment = experiment_from_text(experiment, "<experiment shipped to a worker>")
+    return Evaluator(experiment, resolve_backend(brain), lifetimes=lifetimes)
+
+
 def measure_names(exp: Experiment) -> dict[str, Sequence[str]]:
     """Per task, the scalar measures an expression may name (for validating expressions)."""
     names = scalar_names(measure_config(exp))

@@ -29,7 +29,7 @@ from hcce.brain.model import model_to_dict
 from hcce.brain.rollout import chunk_for_memory, device_memory_budget
 from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
-from hcce.experiments.evaluator import Evaluator, measure_names
+from hcce.experiments.evaluator import Evaluator, backend_evaluator, measure_names
 from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
@@ -295,6 +295,7 @@ def run_experiment(
                 evaluation,
                 exp,
                 brain or exp.evaluation.backend,  # "auto" is resolved where evaluation runs
+                factory=backend_evaluator,
                 address=address,
                 workers=workers,
                 gpus_per_worker=gpus_per_worker,

@@ -4,17 +4,22 @@ The coevo engine sees a plain ``evaluate(batch, key)`` callable; it never knows 
 A backend may also offer ``evaluate.map(chunks, key)``, which the engine uses when present
 to hand over all the fixed-size chunks of an epoch at once (:func:`hcce.coevo.evaluate_batch`).
 
-* ``local`` (default): the experiment's :class:`~hcce.experiments.evaluator.Evaluator`, in
-  this process, chunk after chunk (as without a backend).
-* ``ray``: chunks go to Ray actors, each of which builds the evaluator once from the
-  experiment's text and keeps it compiled (one chunk shape: the experiment's
+The evaluator itself comes from the caller: ``factory(experiment or its text, brain,
+lifetimes) -> evaluate``, a module-level function passed by reference (the experiments layer's
+``backend_evaluator``), so this package knows nothing of experiments.
+
+* ``local`` (default): the factory's evaluator, in this process, chunk after chunk (as
+  without a backend).
+* ``ray``: chunks go to Ray actors, each of which builds the evaluator once (the factory,
+  on the experiment's text) and keeps it compiled (one chunk shape: the experiment's
   ``[evaluation] chunk_size``, the last chunk padded by the engine). Genomes travel as numpy
   arrays, the key as its raw key data. A dead or straggling actor's chunk is resubmitted, so
   the epoch completes, with the same numbers (each row depends on (genomes, key) alone).
 
 ::
 
-    with parallel.make_backend("ray", experiment, brain="jax", workers=2) as evaluate:
+    with parallel.make_backend("ray", experiment, "jax", factory=backend_evaluator,
+                               workers=2) as evaluate:
         state, logs = coevo.run(engine, state, evaluate, n_epochs=10)
 
 Ray is an optional extra (``pip install "hcce[ray]"``), imported only by the ``ray`` backend.
@@ -23,13 +28,11 @@ Ray is an optional extra (``pip install "hcce[ray]"``), imported only by the ``r
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .errors import BackendError
 
 if TYPE_CHECKING:
-    from hcce.experiments.spec import Experiment
-
     from .local import LocalBackend
     from .ray_backend import RayBackend
 
@@ -38,9 +41,10 @@ BACKENDS = ("local", "ray")
 
 def make_backend(
     name: str,
-    experiment: Experiment,
+    experiment: Any,
     brain: str,
     *,
+    factory: Callable[[Any, str, int], Callable],
     lifetimes: int | None = None,
     address: str | None = None,
     workers: int | None = None,
@@ -49,8 +53,10 @@ def make_backend(
     start_timeout_s: float | None = None,
     on_start: Callable[[str], None] | None = None,
 ) -> LocalBackend | RayBackend:
-    """The evaluation backend ``name`` for ``experiment`` with brain step ``brain`` (``auto``,
-    ``jax``, ``native``; ``auto`` is resolved where the evaluator runs: on each Ray worker).
+    """The evaluation backend ``name`` for ``experiment`` (read here: its ``text`` and
+    ``evaluation.lifetimes``) with brain step ``brain`` (``auto``, ``jax``, ``native``;
+    resolved where the evaluator runs: on each Ray worker); ``factory(experiment or text,
+    brain, lifetimes)`` builds the evaluator, which has a ``backend`` (the resolved brain).
 
     ``address`` and ``workers`` are for ``ray`` only: no address starts a local Ray cluster
     on this machine, ``"auto"`` or ``HOST:PORT`` joins a running one; ``workers`` actors
@@ -66,11 +72,12 @@ def make_backend(
             raise BackendError("address, workers and gpus_per_worker need the ray backend")
         from .local import LocalBackend
 
-        return LocalBackend(experiment, brain, lifetimes)
+        return LocalBackend(factory, experiment, brain, lifetimes)
     if name == "ray":
         from .ray_backend import RayBackend
 
         return RayBackend(
+            factory,
             experiment.text,
             brain,
             lifetimes,

@@ -2,25 +2,23 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
-from hcce.brain.backend import resolve_backend
 from hcce.brain.build_class import build_class
-from hcce.experiments.evaluator import Evaluator
-from hcce.experiments.spec import Experiment
 
 
 class LocalBackend:
-    """``evaluate(batch, key)`` by the in-process :class:`Evaluator` (no ``map``: the engine
-    evaluates the chunks one after the other)."""
+    """``evaluate(batch, key)`` by the evaluator ``factory`` builds, in this process (no
+    ``map``: the engine evaluates the chunks one after the other)."""
 
     name = "local"
 
-    def __init__(self, experiment: Experiment, brain: str, lifetimes: int) -> None:
-        self.brain = resolve_backend(brain)
-        self.evaluator = Evaluator(experiment, self.brain, lifetimes=lifetimes)
+    def __init__(self, factory: Callable, experiment: Any, brain: str, lifetimes: int) -> None:
+        self.evaluator = factory(experiment, brain, lifetimes)
+        self.brain = self.evaluator.backend
 
     def __call__(self, batch: Mapping[str, np.ndarray], key) -> dict:
         return self.evaluator(batch, key)

@@ -128,6 +128,7 @@ class RayBackend:
 
     def __init__(
         self,
+        factory: Callable,
         experiment_text: str,
         brain: str,
         lifetimes: int,
@@ -168,7 +169,8 @@ class RayBackend:
             "max_restarts": 0,  # a dead actor is replaced by a fresh one (_replace)
             "runtime_env": {"env_vars": worker_env(self.cpus, cache)},
         }
-        self._args = (ray.put(experiment_text), brain, lifetimes, worker_env(self.cpus, cache))
+        env = worker_env(self.cpus, cache)
+        self._args = (factory, ray.put(experiment_text), brain, lifetimes, env)
         self._cls = ray.remote(EvaluatorWorker)
         self._actors = [self._cls.options(**self._options).remote(*self._args)
                         for _ in range(self.workers)]  # fmt: skip

@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -60,20 +60,26 @@ def decode_key(data: np.ndarray, impl: str | None):
 
 
 class EvaluatorWorker:
-    """The actor's state: the experiment's :class:`Evaluator`, compiled on the first chunk
-    and warm afterwards (every chunk has the experiment's one chunk shape).
+    """The actor's state: the evaluator the factory builds from the experiment's text,
+    compiled on the first chunk and warm afterwards (every chunk has the experiment's one
+    chunk shape).
 
     The constructor only stores its arguments, so the driver can tell a worker whose process
     has not started (no free CPUs, Ray still launching it) from one that is building its
     evaluator (:meth:`start`: importing JAX, reading the experiment)."""
 
     def __init__(
-        self, experiment_text: str, brain: str, lifetimes: int, env: Mapping[str, str]
+        self,
+        factory: Callable,
+        experiment_text: str,
+        brain: str,
+        lifetimes: int,
+        env: Mapping[str, str],
     ) -> None:
         self.env_applied = "jax" not in sys.modules
         if self.env_applied:
             os.environ.update(env)
-        self.args = (experiment_text, brain, lifetimes)
+        self.factory, self.args = factory, (experiment_text, brain, lifetimes)
         self.error = None
         self.brain = brain
         self.evaluator = None
@@ -81,15 +87,9 @@ class EvaluatorWorker:
     def start(self) -> dict:
         """Build the evaluator (once) and say who this worker is (:meth:`info`)."""
         if self.evaluator is None and self.error is None:
-            text, brain, lifetimes = self.args
             try:
-                from hcce.brain.backend import resolve_backend
-                from hcce.experiments.evaluator import Evaluator
-                from hcce.experiments.spec import experiment_from_text
-
-                experiment = experiment_from_text(text, "<experiment shipped to worker>")
-                self.brain = resolve_backend(brain)
-                self.evaluator = Evaluator(experiment, self.brain, lifetimes=lifetimes)
+                self.evaluator = self.factory(*self.args)
+                self.brain = self.evaluator.backend
             except Exception as exc:  # reported by info(), after the version check
                 self.error = f"{type(exc).__name__}: {exc}"
         return self.info()
