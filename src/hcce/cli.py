@@ -605,17 +605,18 @@ def report(
 ) -> None:
     """Write one self-contained HTML report of a run: species, fitness, champion, trials."""
     from hcce.store import RunDir
-    from hcce.viz.report import write_evolution_figures, write_report
+    from hcce.viz.report import write_report
 
     RunDir.open(run_dir).close()  # a missing or damaged run is named before anything else
     _writable(out if out is not None else run_dir / "report.html", "--out")
     _writable(figures, "--figures", directory=True)
     _note(f"reading {run_dir} and replaying its champion on {lifetimes} lifetimes per task "
           "(the first replay of a model compiles: up to a minute)")  # fmt: skip
-    path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain, on_note=_note)
+    written: list[Path] = []
+    path = write_report(run_dir, out, lifetimes=lifetimes, seed=seed, backend=brain,
+                        on_note=_note, figures_dir=figures, on_figure=written.append)  # fmt: skip
     console.print(f"report: {path}")
-    if figures is not None:
-        written = write_evolution_figures(run_dir, figures)
+    if written:
         console.print(f"figures: {', '.join(map(str, written))}")
 
 

@@ -210,11 +210,17 @@ def test_demo_shows_the_rise_the_shipped_champion_and_the_report(
     assert 'data-species="H"' in (motor / "report.html").read_text()
 
 
-def test_cli_report_writes_the_evolution_figures(runs: Path, tmp_path: Path) -> None:
+def test_cli_report_writes_the_evolution_figures(runs: Path, tmp_path: Path, monkeypatch) -> None:
+    from hcce.viz import fitness
+
+    drawn = []
+    real = fitness.fitness_figure
+    monkeypatch.setattr(fitness, "fitness_figure", lambda *a, **k: drawn.append(1) or real(*a, **k))
     out = tmp_path / "figs"
     args = ["report", str(runs / "v1"), "--out", str(tmp_path / "r.html"), "--lifetimes", "1"]
     result = CliRunner().invoke(app, [*args, "--brain", "jax", "--figures", str(out)])
     assert result.exit_code == 0, result.output
+    assert len(drawn) == 1  # the page's figure is the one saved, not drawn again
     import matplotlib.image as mpimg
 
     for name in ("fitness.png", "measures.png"):

@@ -197,21 +197,27 @@ def _tree_order(r: _Run) -> list[str] | None:
     return out
 
 
-def _evolution(r: _Run, stats: dict) -> str:
+def _evolution(r: _Run, stats: dict, keep: dict) -> str:
+    """The fitness section; its figures are also left in ``keep`` (by PNG name) so that
+    ``--figures`` saves the very figures the page shows instead of drawing them again."""
     from hcce.viz.fitness import fitness_figure, measures_figure, read_measures
 
     if r.metrics is None:
         return h.note("the metrics database could not be read (see the notes above)")
     if not stats:
         return h.note("no fitness logged yet (no epoch finished)")
-    out = h.figure(fitness_figure(stats, _tree_order(r)), "fitness per species per epoch")
+    keep["fitness.png"] = fitness_figure(stats, _tree_order(r))
+    out = h.figure(keep["fitness.png"], "fitness per species per epoch")
     if all(set(per) == {""} for per in stats.values()):
         out += "<p class=kind>Fitness is eq. (1)'s product over tasks (the engine logs no " \
                "per-task fitness).</p>"  # fmt: skip
     measures = read_measures(r.metrics)
     out += "<h3>Measures of each epoch's best assembly</h3>"
-    out += h.figure(measures_figure(measures), "measures of the best assembly per epoch") \
-        if measures else h.note("no measures logged")  # fmt: skip
+    if measures:
+        keep["measures.png"] = measures_figure(measures)
+        out += h.figure(keep["measures.png"], "measures of the best assembly per epoch")
+    else:
+        out += h.note("no measures logged")
     ep = r.metrics.epochs()
     cols = ("evaluations", "assemblies", "coverage", "best_score", "wall_time")
     out += "<h3>Epochs</h3>" + h.table(
@@ -327,9 +333,16 @@ def _section(anchor: str, build: Callable[[], str], notes: list[str]) -> str:
 
 
 def build_report(
-    run_dir: str | Path, *, lifetimes: int = 10, seed: int = 0, backend: str = "auto"
+    run_dir: str | Path,
+    *,
+    lifetimes: int = 10,
+    seed: int = 0,
+    backend: str = "auto",
+    keep: dict | None = None,
 ) -> tuple[str, list[str]]:
-    """The report's HTML text and the notes on what is missing."""
+    """The report's HTML text and the notes on what is missing; the evolution figures are
+    left in ``keep`` when given (:func:`_evolution`)."""
+    keep = {} if keep is None else keep
     import importlib.util
 
     if importlib.util.find_spec("matplotlib") is None:
@@ -342,7 +355,7 @@ def build_report(
     sections = [
         _section("facts", lambda: _facts(r), notes),
         _section("species", lambda: _tree(r, stats), notes),
-        _section("fitness", lambda: _evolution(r, stats), notes),
+        _section("fitness", lambda: _evolution(r, stats, keep), notes),
     ]
     missing = h.note("the run has no champion to show (see the notes above)")
     if r.champion is not None:
@@ -392,12 +405,17 @@ def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Pa
     r = _Run(Path(run_dir))
     if r.metrics is None or not len(r.metrics.epochs()["epoch"]):
         raise HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     figures = {"fitness.png": fitness_figure(read_fitness(r.metrics), _tree_order(r))}
     measures = read_measures(r.metrics)
     if measures:
         figures["measures.png"] = measures_figure(measures)
+    return save_pngs(figures, out_dir)
+
+
+def save_pngs(figures: dict, out_dir: str | Path) -> list[Path]:
+    """Each figure as ``out_dir/NAME`` (PNG, 80 dpi, palette), written atomically."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, fig in figures.items():
         tmp = out / f".{name}.tmp"
@@ -416,13 +434,24 @@ def write_report(
     seed: int = 0,
     backend: str = "auto",
     on_note: Callable[[str], None] | None = None,
+    figures_dir: str | Path | None = None,
+    on_figure: Callable[[Path], None] | None = None,
 ) -> Path:
-    """Write the report of ``run_dir`` (default ``RUN/report.html``); returns its path."""
+    """Write the report of ``run_dir`` (default ``RUN/report.html``); returns its path. With
+    ``figures_dir``, the page's fitness and measure figures are saved there too
+    (``fitness.png``, ``measures.png``; ``on_figure`` hears each path)."""
     out = Path(out_html) if out_html is not None else Path(run_dir) / "report.html"
     atomic.check_writable(out.parent)  # a read-only run directory: one line, before the work
-    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend)
+    keep: dict = {}
+    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend, keep=keep)
     atomic.write_text(out, text)
     for n in notes:
         if on_note is not None:
             on_note(n)
+    if figures_dir is not None:
+        if "fitness.png" not in keep:
+            raise HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
+        for path in save_pngs(keep, figures_dir):
+            if on_figure is not None:
+                on_figure(path)
     return out
