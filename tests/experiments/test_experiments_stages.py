@@ -81,3 +81,20 @@ def test_missing_source_run_is_a_clear_error(tmp_path: Path) -> None:
     result = runner.invoke(app, ["run", str(path), "--out", str(tmp_path / "alone" / "s2")])
     assert result.exit_code == 2
     assert "source run 's1': no run directory" in result.output
+
+
+def test_a_champion_without_its_experiment_is_named_for_replay_and_as_a_source(
+    stages: Path, tmp_path: Path
+) -> None:
+    from hcce.brain.model import model_to_dict
+    from hcce.experiments.runner import champion_source
+
+    champ = rp.load(str(stages / "s1"))
+    bare = store.save_champion(  # genomes, model, seed and name, but not the experiment's text
+        tmp_path / "bare.npz", champ.genomes, model_to_dict(champ.experiment.model), seed=0,
+        experiment="s1",
+    )  # fmt: skip
+    with pytest.raises(rp.ExperimentError, match="records no experiment to replay"):
+        rp.load(str(bare))
+    with pytest.raises(rp.ExperimentError, match="name the CG members of source 's1'"):
+        champion_source("s1", bare)

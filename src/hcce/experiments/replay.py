@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -36,13 +37,20 @@ class Champion:
     record: dict
 
 
-def load(name_or_path: str) -> Champion:
-    """A champion file, a run directory, or the name of a shipped champion."""
+def load_with_experiment(name_or_path: str | Path, role: str = "replay"):
+    """A champion file (every species' genome, CGs included) and the experiment it records:
+    the one reading of a champion, for replay and for a redesign's source; ``role`` says in
+    the error what the experiment was needed for."""
     file = store.load_champion(name_or_path)
     text = file.meta.get("experiment_text")
     if not text:
-        raise ExperimentError(f"{file.source}: champion has no experiment record to replay")
-    exp = experiment_from_text(text, f"{file.source} (experiment)")
+        raise ExperimentError(f"{file.source}: champion records no experiment to {role}")
+    return file, experiment_from_text(text, f"{file.source} (its experiment)")
+
+
+def load(name_or_path: str) -> Champion:
+    """A champion file, a run directory, or the name of a shipped champion."""
+    file, exp = load_with_experiment(name_or_path)
     lengths = exp.model.genome_lengths()
     missing = [name for name in lengths if name not in file.genomes]
     if missing:

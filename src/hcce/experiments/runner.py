@@ -34,7 +34,6 @@ from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
     experiment_from_resolved,
-    experiment_from_text,
 )
 from hcce.experiments.summary import epoch_budget
 
@@ -110,14 +109,9 @@ def load_source(name: str, where: str | Path) -> Source:
 def champion_source(name: str, champion: str | Path) -> Source:
     """A champion as a source: every species a population of one (its individual), a CG's ID
     genes pointing at row 0 of each member; the CG members from the champion's experiment."""
-    champ = store.load_champion(champion)
-    text = (champ.record.get("meta") or {}).get("experiment_text")
-    if not text:
-        raise ExperimentError(
-            f"source {name!r}: champion {champ.source} does not record its experiment, "
-            "so its CG members are unknown"
-        )
-    exp = experiment_from_text(text, f"{champ.source} (its experiment)")
+    from hcce.experiments.replay import load_with_experiment
+
+    champ, exp = load_with_experiment(champion, f"name the CG members of source {name!r}")
     members = {d.name: tuple(d.members) for d in exp.species if d.kind == "cg"}
     pops = {
         s: (np.zeros_like(g) if s in members else np.asarray(g))[None]
