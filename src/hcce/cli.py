@@ -423,6 +423,7 @@ def replay(
     """Run fresh lifetimes of a champion and print per-trial correctness and the measures."""
     import numpy as np
 
+    from hcce.brain.measures import BY_NAME
     from hcce.experiments import replay as rp
     from hcce.experiments.criteria import parse_task, success_rate, trial_success
     from hcce.viz.criteria import trial_table
@@ -471,8 +472,6 @@ def replay(
     for row in rows:
         table.add_row(*row)
     console.print(table)
-    from hcce.brain.measures import BY_NAME
-
     for m, v in numbers["measures"].items():
         meaning = BY_NAME[m].meaning if m in BY_NAME else ""
         console.print(f"  {m}: {v:.4g}" + (f"  ({meaning})" if meaning else ""), highlight=False)

@@ -264,6 +264,12 @@ def _read(activations: Mapping[str, jax.Array], name: str, n: int) -> jax.Array:
     return a.astype(jnp.float32)
 
 
+def _counted_side(correct_side: jax.Array, cue_side: jax.Array) -> jax.Array:
+    """The side a pair counts for in eq. (3) and in lean: its correct arm, or under `any`
+    (correct side BOTH) its cue side."""
+    return jnp.where(correct_side == BOTH, cue_side, correct_side)
+
+
 def _add(acc: PatternAcc, side: jax.Array, on: jax.Array, a: jax.Array, count=1) -> PatternAcc:
     """Add ``a`` (and ``count`` steps) to state ``side`` where ``on``; a select, not a scatter,
     because a vmapped scatter is slow on XLA:CPU."""
@@ -288,7 +294,7 @@ def update(acc: Acc, record: Mapping[str, jax.Array], activations: Mapping[str, 
     sided = (choice == LEFT) | (choice == RIGHT)  # an end zone, not NO_CHOICE
     cue_side = jnp.asarray(record["cue_side"], jnp.int32)
     correct = jnp.asarray(record["correct_side"], jnp.int32)
-    side = jnp.where(correct == BOTH, cue_side, correct)  # as eq. (3) counts a pair
+    side = _counted_side(correct, cue_side)
     sign = jnp.where(side == RIGHT, 1.0, jnp.where(side == LEFT, -1.0, 0.0))
     before = valid & (phase != REWARD) & (phase != PARKED) & (sign != 0.0)
     x = jnp.asarray(record["pos"], jnp.float32)[0]
@@ -350,8 +356,7 @@ def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Arr
     if config is not None and config != acc.config:
         raise ValueError("finalize: config differs from the one the accumulator was made with")
     cfg = acc.config
-    # eq. (3): under `any` (correct side BOTH) a pair counts by its cue side.
-    side = jnp.where(acc.pair_correct_side == BOTH, acc.pair_cue_side, acc.pair_correct_side)
+    side = _counted_side(acc.pair_correct_side, acc.pair_cue_side)  # eq. (3)
     best = float(cfg.trials * cfg.reward_steps)
     r_left = jnp.sum(jnp.where(side == LEFT, acc.pair_reward, 0.0), -1) / best
     r_right = jnp.sum(jnp.where(side == RIGHT, acc.pair_reward, 0.0), -1) / best

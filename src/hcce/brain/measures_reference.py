@@ -35,6 +35,11 @@ def reference_pattern_measure(acts_u: np.ndarray, acts_v: np.ndarray, eps: float
     return float(contrast * min(u_over_v, v_over_u) / (n / 2))
 
 
+def _counted_side(correct_side: int, cue_side: int) -> int:
+    """The side a pair counts for (eq. 3, lean): its correct arm; under `any`, its cue side."""
+    return cue_side if correct_side == BOTH else correct_side
+
+
 def reference_measures(
     trace: Mapping[str, np.ndarray],
     activations: Mapping[str, np.ndarray],
@@ -73,7 +78,7 @@ def reference_measures(
     # eq. (3): R over the pairs whose correct arm is left (right); under `any`, by cue side.
     r_side = {LEFT: 0.0, RIGHT: 0.0}
     for p in range(n_pairs):
-        side = cue[p] if correct[p] == BOTH else correct[p]
+        side = _counted_side(correct[p], cue[p])
         if side in r_side:
             r_side[side] += reward[p]
     r_left = r_side[LEFT] / (config.trials * config.reward_steps)
@@ -86,7 +91,7 @@ def reference_measures(
     for t in in_life:
         if tr["phase"][t] in (REWARD, PARKED):
             continue
-        side = tr["cue_side"][t] if tr["correct_side"][t] == BOTH else tr["correct_side"][t]
+        side = _counted_side(tr["correct_side"][t], tr["cue_side"][t])
         if side in (LEFT, RIGHT):
             sign = 1.0 if side == RIGHT else -1.0
             lean += sign * float(tr["pos"][t][0]) / config.arm_reach

@@ -37,7 +37,9 @@ class Champion:
     record: dict
 
 
-def load_with_experiment(name_or_path: str | Path, role: str = "replay"):
+def load_with_experiment(
+    name_or_path: str | Path, role: str = "replay"
+) -> tuple[store.ChampionFile, Experiment]:
     """A champion file (every species' genome, CGs included) and the experiment it records:
     the one reading of a champion, for replay and for a redesign's source; ``role`` says in
     the error what the experiment was needed for."""

@@ -30,6 +30,7 @@ from hcce.brain.rollout import chunk_for_memory, device_memory_budget
 from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, backend_evaluator, measure_names
+from hcce.experiments.replay import load_with_experiment
 from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
@@ -109,8 +110,6 @@ def load_source(name: str, where: str | Path) -> Source:
 def champion_source(name: str, champion: str | Path) -> Source:
     """A champion as a source: every species a population of one (its individual), a CG's ID
     genes pointing at row 0 of each member; the CG members from the champion's experiment."""
-    from hcce.experiments.replay import load_with_experiment
-
     champ, exp = load_with_experiment(champion, f"name the CG members of source {name!r}")
     members = {d.name: tuple(d.members) for d in exp.species if d.kind == "cg"}
     pops = {

@@ -162,14 +162,13 @@ class RayBackend:
                 f"{self.workers} workers x {self.cpus} CPUs need {self.workers * self.cpus} "
                 f"CPUs; the Ray cluster at {self.address} has {total}"
             )
-        cache = compile_cache_dir()
+        env = worker_env(self.cpus, compile_cache_dir())
         self._options = {
             "num_cpus": self.cpus,
             "num_gpus": gpus_per_worker,
             "max_restarts": 0,  # a dead actor is replaced by a fresh one (_replace)
-            "runtime_env": {"env_vars": worker_env(self.cpus, cache)},
+            "runtime_env": {"env_vars": env},
         }
-        env = worker_env(self.cpus, cache)
         self._args = (factory, ray.put(experiment_text), brain, lifetimes, env)
         self._cls = ray.remote(EvaluatorWorker)
         self._actors = [self._cls.options(**self._options).remote(*self._args)

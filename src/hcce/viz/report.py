@@ -400,16 +400,18 @@ def _to_palette(path: Path) -> None:
 def write_evolution_figures(run_dir: str | Path, out_dir: str | Path) -> list[Path]:
     """The report's fitness and best-assembly measure curves as ``fitness.png`` and
     ``measures.png`` in ``out_dir`` (for docs, e.g. docs/reproduction.md); returns the paths."""
-    from hcce.viz.fitness import fitness_figure, measures_figure, read_fitness, read_measures
+    from hcce.viz.fitness import read_fitness
 
     r = _Run(Path(run_dir))
     if r.metrics is None or not len(r.metrics.epochs()["epoch"]):
-        raise HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
-    figures = {"fitness.png": fitness_figure(read_fitness(r.metrics), _tree_order(r))}
-    measures = read_measures(r.metrics)
-    if measures:
-        figures["measures.png"] = measures_figure(measures)
+        raise _no_fitness(run_dir)
+    figures: dict = {}
+    _evolution(r, read_fitness(r.metrics), figures)  # the report's own figures, page discarded
     return save_pngs(figures, out_dir)
+
+
+def _no_fitness(run_dir: str | Path) -> HcceError:
+    return HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
 
 
 def save_pngs(figures: dict, out_dir: str | Path) -> list[Path]:
@@ -450,7 +452,7 @@ def write_report(
             on_note(n)
     if figures_dir is not None:
         if "fitness.png" not in keep:
-            raise HcceError(f"{run_dir}: no epoch has finished yet, no fitness to draw")
+            raise _no_fitness(run_dir)
         for path in save_pngs(keep, figures_dir):
             if on_figure is not None:
                 on_figure(path)
