@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hcce.cli import app
+from hcce.experiments.loop import evolve
 
 runner = CliRunner()
 
@@ -149,7 +150,7 @@ def scratch(tmp_path_factory) -> Path:
         from hcce import store
 
         with store.RunDir.create(d / name, toy.CONFIG, "kill-toy", seed=toy.SEED) as run:
-            store.evolve(run, engine, evaluate, 2)
+            evolve(engine, evaluate, 2, run=run)
     info = json.loads((d / "badjson" / "run.json").read_text())
     (d / "badjson" / "run.json").write_text(json.dumps({**info, "resumes": "oops"}))
     (d / "edited" / "config.toml").write_text(toy.CONFIG + "trials = 3\n")

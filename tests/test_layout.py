@@ -1,4 +1,4 @@
-"""The import directions of DESIGN §1, checked on the source text (no module is imported)."""
+"""The import directions of docs/model.md §1, checked on the source text (no module is imported)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 SRC = Path(__file__).resolve().parent.parent / "src" / "hcce"
 
-# subpackage -> hcce subpackages it must never import (DESIGN §1)
+# subpackage -> hcce subpackages it must never import (docs/model.md §1)
 FORBIDDEN = {
     "coevo": {"neural", "world", "brain", "experiments", "store", "parallel", "viz", "cli"},
     "neural": {"world", "coevo", "brain", "experiments", "store", "parallel", "viz", "cli"},
@@ -19,7 +19,7 @@ FORBIDDEN = {
     # the evaluator reaches the backends as a factory passed by reference
     "parallel": {"experiments", "store", "viz", "cli"},
 }
-# Optional heavy dependencies are imported lazily, never at module level (DESIGN §2).
+# Optional heavy dependencies are imported lazily, never at module level (docs/model.md §2).
 LAZY = {"matplotlib", "ray", "gymnasium"}
 
 
@@ -90,3 +90,39 @@ def test_keys_are_derived_in_one_place() -> None:
 def test_key_checker_sees_a_derivation(tmp_path: Path) -> None:
     (tmp_path / "m.py").write_text("import jax\nk = jax.random.fold_in(jax.random.key(0), 1)\n")
     assert _derives_keys(tmp_path / "m.py")
+
+
+# The epoch loop has one home, the runner's (experiments/loop.py): ask -> evaluate -> tell ->
+# persist. The store only persists; nothing else records epochs.
+LOOP_FILE = "experiments/loop.py"
+ENGINE_STEPS = {"ask", "tell", "epoch"}
+
+
+def _called(path: Path) -> set[str]:
+    """Names of the functions a file calls (``f(...)`` and ``mod.f(...)``)."""
+    tree = ast.parse(path.read_text())
+    names = set()
+    for n in ast.walk(tree):
+        if isinstance(n, ast.Call):
+            f = n.func
+            names.add(f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", ""))
+    return names
+
+
+def test_the_store_runs_no_epoch() -> None:
+    for path in _files("store"):
+        assert not _called(path) & ENGINE_STEPS, f"{path.name} steps the engine"
+
+
+def test_epochs_are_recorded_by_the_loop_alone() -> None:
+    found = {
+        p.relative_to(SRC).as_posix()
+        for p in SRC.rglob("*.py")
+        if {"record_epoch", "resume_point"} & _called(p)
+    }
+    assert found == {LOOP_FILE}
+
+
+def test_loop_checker_sees_a_call(tmp_path: Path) -> None:
+    (tmp_path / "m.py").write_text("from hcce import coevo\ns, log = coevo.tell(e, s, a, m)\n")
+    assert "tell" in _called(tmp_path / "m.py")

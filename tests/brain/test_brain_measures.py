@@ -1,4 +1,4 @@
-"""Measures eq. (3)–(6) and progress (DESIGN §5): hand-made traces whose answer is known by
+"""Measures eq. (3)–(6) and progress (docs/model.md §5): hand-made traces whose answer is known by
 arithmetic, checked on both the on-the-fly accumulator (jitted, scanned) and the NumPy oracle;
 then the accumulator against the oracle on random traces and on real scripted world rollouts."""
 
@@ -52,7 +52,7 @@ run_acc = jax.jit(_scan_measures, static_argnames=("config", "sizes"))
 
 
 def hand_trace(config, pairs, bumps_at=()):
-    """A protocol-consistent per-step record, as the world's ``info`` (DESIGN §4).
+    """A protocol-consistent per-step record, as the world's ``info`` (docs/model.md §4).
 
     Each pair: ``cue``, ``correct`` (L/R/BOTH), ``at`` (the step k of the choice, or None),
     ``side`` (the arm chosen), ``peak`` (furthest progress of a pair without choice).

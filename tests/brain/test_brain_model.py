@@ -49,7 +49,7 @@ def _write(tmp_path: Path, text: str) -> Path:
 def test_stage2_model_file(tmp_path: Path) -> None:
     spec = load_model(_write(tmp_path, STAGE2))
     assert spec == stage2_spec()
-    assert spec.n_synapses == 14194  # DESIGN §9: "about 14k synapses"
+    assert spec.n_synapses == 14194  # docs/model.md §9: "about 14k synapses"
     assert spec.genome_lengths()["PFC->M1"] == 72 and spec.genome_lengths()["reward->VTA"] == 16
 
 

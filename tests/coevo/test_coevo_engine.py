@@ -1,4 +1,5 @@
-"""The epoch loop end to end: it optimises, it is deterministic, keys are as DESIGN §2 says."""
+"""The epoch (ask, tell) and the loop end to end: it optimises, it is deterministic, its keys
+are those of docs/coevo.md."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from hcce import coevo
 from hcce.coevo import keys
 from hcce.coevo.engine import species_stats
 from hcce.coevo.toys import separable_evaluator, separable_targets
+from hcce.experiments.loop import evolve
 
 DIMS = {"A": 3, "B": 3, "C": 3}
 
@@ -30,7 +32,7 @@ def test_solves_the_decomposable_toy_problem(seed: int) -> None:
     engine = coevo.make_engine(toy_species())
     evaluate = separable_evaluator(separable_targets(DIMS, seed))
     state = coevo.init(engine, seed)
-    state, logs = coevo.run(engine, state, evaluate, 40)
+    state, logs = evolve(engine, evaluate, 40, state=state)
     best = [log["best_score"] for log in logs]
     assert best[-1] >= 1.0 - 1e-3, best[::5]
     assert best[0] < 0.99  # the problem is not trivially solved by the random start
@@ -45,7 +47,7 @@ def test_variation_matters() -> None:
     specs = toy_species(operators=frozen_ops)
     engine = coevo.make_engine(specs)
     evaluate = separable_evaluator(separable_targets(DIMS, 0))
-    _, logs = coevo.run(engine, coevo.init(engine, 0), evaluate, 15)
+    _, logs = evolve(engine, evaluate, 15, state=coevo.init(engine, 0))
     assert logs[-1]["best_score"] < 1.0 - 1e-3
 
 
@@ -53,7 +55,7 @@ def _run(chunk_size: int | None, n_epochs: int = 5, seed: int = 3, coverage: str
     cfg = coevo.EngineConfig(chunk_size=chunk_size, coverage=coverage)  # type: ignore[arg-type]
     engine = coevo.make_engine(toy_species(n_ps=12, n_cg=10, n_top=9), cfg)
     evaluate = separable_evaluator(separable_targets(DIMS, 1), jitter=0.05)
-    return coevo.run(engine, coevo.init(engine, seed), evaluate, n_epochs)
+    return evolve(engine, evaluate, n_epochs, state=coevo.init(engine, seed))
 
 
 @pytest.mark.parametrize("coverage", ["best", "random", "none"])
@@ -69,6 +71,44 @@ def test_same_seed_same_populations_whatever_the_chunk_size(coverage: str) -> No
     assert not np.array_equal(other.populations["A"], ref.populations["A"])
 
 
+def test_ask_then_tell_is_the_epoch_whoever_evaluates() -> None:
+    """A caller's own loop (ask, evaluate the batch its own way, tell) gives what ``epoch``
+    gives: here the batch is evaluated one assembly at a time, in reverse order."""
+    engine = coevo.make_engine(toy_species(n_ps=12, n_cg=10, n_top=9))
+    evaluate = separable_evaluator(separable_targets(DIMS, 1), jitter=0.05)
+    ref, ref_logs = evolve(engine, evaluate, 4, seed=3)
+    state, logs = coevo.init(engine, 3), []
+    while state.epoch < 4:
+        asked = coevo.ask(engine, state)
+        rows = [
+            evaluate({n: g[k : k + 1] for n, g in asked.batch.items()}, asked.key)
+            for k in reversed(range(asked.size))
+        ][::-1]
+        measures = {
+            "task": {m: np.concatenate([r["task"][m] for r in rows]) for m in rows[0]["task"]}
+        }
+        state, log = coevo.tell(engine, state, asked, measures)
+        logs.append(log)
+    assert logs == ref_logs
+    for name in ref.populations:
+        np.testing.assert_array_equal(state.populations[name], ref.populations[name])
+        np.testing.assert_array_equal(state.fitness[name], ref.fitness[name])
+
+
+def test_tell_refuses_measures_of_another_epoch_or_size() -> None:
+    engine = coevo.make_engine(toy_species(n_ps=12, n_cg=10, n_top=9))
+    evaluate = separable_evaluator(separable_targets(DIMS, 1))
+    state = coevo.init(engine, 0)
+    asked = coevo.ask(engine, state)
+    measures = evaluate(asked.batch, asked.key)
+    later, _ = coevo.tell(engine, state, asked, measures)
+    with pytest.raises(coevo.EvaluationError, match="asked for epoch 0, the state is at epoch 1"):
+        coevo.tell(engine, later, asked, measures)
+    short = {"task": {"score": measures["task"]["score"][:-1]}}
+    with pytest.raises(coevo.EvaluationError, match="expected"):
+        coevo.tell(engine, state, asked, short)
+
+
 def test_chunks_are_padded_to_the_fixed_shape_and_share_the_epoch_key() -> None:
     seen: list[tuple[int, tuple]] = []
     inner = separable_evaluator(separable_targets(DIMS, 1))
@@ -78,7 +118,7 @@ def test_chunks_are_padded_to_the_fixed_shape_and_share_the_epoch_key() -> None:
         return inner(batch, key)
 
     engine = coevo.make_engine(toy_species(12, 10, 9), coevo.EngineConfig(chunk_size=7))
-    _, logs = coevo.run(engine, coevo.init(engine, 11), evaluate, 2)
+    _, logs = evolve(engine, evaluate, 2, state=coevo.init(engine, 11))
     assert {n for n, _ in seen} == {7}
     per_epoch = [-(-log["n_evaluations"] // 7) for log in logs]
     first, second = seen[: per_epoch[0]], seen[per_epoch[0] :]
@@ -97,7 +137,7 @@ def test_champion_is_chosen_on_fresh_keys() -> None:
         return {"task": {"score": base + 0.1 * np.asarray(u)}}
 
     engine = coevo.make_engine(toy_species(12, 10, 9))
-    state, _ = coevo.run(engine, coevo.init(engine, 5), noisy, 3)
+    state, _ = evolve(engine, noisy, 3, state=coevo.init(engine, 5))
     epoch_keys = set(used)
     used.clear()
     champ = coevo.select_champion(engine, state, noisy, n_candidates=4, n_lifetimes=6)
@@ -166,7 +206,7 @@ def test_champion_ranks_by_the_mean_over_lifetimes_not_one_draw() -> None:
             return {"t": {"m": np.where(ids == 0, 0.9, 0.4)}}
         return {"t": {"m": np.array([table[i][lt] for i in ids])}}
 
-    state, _ = coevo.run(engine, coevo.init(engine, 9), evaluate, 1)
+    state, _ = evolve(engine, evaluate, 1, state=coevo.init(engine, 9))
     assert state.fitness["top"].tolist() == [0.9, 0.4]
     champ = coevo.select_champion(engine, state, evaluate, n_lifetimes=3)
     assert champ.ids == {"top": 1, "A": 1}
@@ -179,8 +219,8 @@ def test_declaration_order_changes_nothing() -> None:
     evaluate = separable_evaluator(separable_targets(DIMS, 1), jitter=0.05)
     a = coevo.make_engine(toy_species(12, 10, 9))
     b = coevo.make_engine(list(reversed(toy_species(12, 10, 9))))
-    sa, la = coevo.run(a, coevo.init(a, 2), evaluate, 4)
-    sb, lb = coevo.run(b, coevo.init(b, 2), evaluate, 4)
+    sa, la = evolve(a, evaluate, 4, state=coevo.init(a, 2))
+    sb, lb = evolve(b, evaluate, 4, state=coevo.init(b, 2))
     assert la == lb
     for name in sa.populations:
         np.testing.assert_array_equal(sa.populations[name], sb.populations[name])

@@ -11,6 +11,7 @@ from hcce import coevo
 from hcce.coevo.fitness import ranking
 from hcce.coevo.operators import n_elite, step
 from hcce.coevo.toys import separable_evaluator, separable_targets
+from hcce.experiments.loop import evolve
 
 
 def test_step_keeps_the_elite_in_their_slots(rng: np.random.Generator) -> None:
@@ -119,7 +120,7 @@ def test_frozen_species_bit_identical_after_many_epochs() -> None:
     engine, sources = _frozen_ecosystem((6, 6, 6), 17)
     dims = {"A": 2, "B": 2, "C": 2, "D": 3}
     evaluate = separable_evaluator(separable_targets(dims, 3))
-    state, _ = coevo.run(engine, coevo.init(engine, 17), evaluate, 30)
+    state, _ = evolve(engine, evaluate, 30, state=coevo.init(engine, 17))
     np.testing.assert_array_equal(state.populations["C"], sources["C"][1:2])
     np.testing.assert_array_equal(state.populations["D"], sources["D"])
     assert state.populations["G2"].tolist() == [[0, int(sources["G2"][3, 1])]]

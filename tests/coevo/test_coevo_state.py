@@ -11,6 +11,7 @@ import pytest
 from hcce import coevo
 from hcce.coevo import CheckpointError, SeedError
 from hcce.coevo.toys import separable_evaluator, separable_targets
+from hcce.experiments.loop import evolve
 
 DIMS = {"A": 3, "B": 2, "C": 4}
 
@@ -59,7 +60,7 @@ def _assert_same(a: coevo.EcoState, b: coevo.EcoState) -> None:
 @pytest.mark.parametrize("epochs", [0, 3])
 def test_round_trip(epochs: int) -> None:
     engine = _engine()
-    state, _ = coevo.run(engine, coevo.init(engine, 8), EVALUATE, epochs)
+    state, _ = evolve(engine, EVALUATE, epochs, state=coevo.init(engine, 8))
     _assert_same(_save_load(engine, state), state)
     arrays, meta = coevo.to_data(engine.hierarchy, state)
     assert all(isinstance(v, np.ndarray) for v in arrays.values())
@@ -69,9 +70,9 @@ def test_round_trip(epochs: int) -> None:
 @pytest.mark.parametrize("coverage", ["best", "random"])
 def test_resume_equals_uninterrupted_run(coverage: str) -> None:
     engine = _engine(coverage)
-    straight, logs = coevo.run(engine, coevo.init(engine, 21), EVALUATE, 7)
-    half, first = coevo.run(engine, coevo.init(engine, 21), EVALUATE, 3)
-    resumed, second = coevo.run(engine, _save_load(engine, half), EVALUATE, 4)
+    straight, logs = evolve(engine, EVALUATE, 7, state=coevo.init(engine, 21))
+    half, first = evolve(engine, EVALUATE, 3, state=coevo.init(engine, 21))
+    resumed, second = evolve(engine, EVALUATE, 7, state=_save_load(engine, half))
     _assert_same(resumed, straight)
     assert first + second == logs
 
@@ -91,7 +92,7 @@ def _tamper(engine, state, key, fn):
 
 def test_checkpoint_errors_name_the_culprit() -> None:
     engine = _engine()
-    state, _ = coevo.run(engine, coevo.init(engine, 1), EVALUATE, 1)
+    state, _ = evolve(engine, EVALUATE, 1, state=coevo.init(engine, 1))
     h = engine.hierarchy
 
     def bump(a):
@@ -146,12 +147,12 @@ def test_seeded_species_start_from_their_source_and_evolve() -> None:
     engine = coevo.make_engine(specs)
     state = coevo.init(engine, 0)
     np.testing.assert_array_equal(state.populations["A"], seed_a)
-    state, _ = coevo.run(engine, state, EVALUATE, 3)
+    state, _ = evolve(engine, EVALUATE, 3, state=state)
     assert not np.array_equal(state.populations["A"], seed_a)
 
 
 def test_seeded_cg_whose_members_grew() -> None:
-    """DESIGN §6: genes of the members that existed are copied by name, new ones random."""
+    """docs/model.md §6: genes of the members that existed are copied by name, new ones random."""
     old = np.array([[4, 1], [0, 2], [6, 9], [3, 3], [2, 1], [1, 0], [5, 2], [6, 1]])
     specs = _species()
     specs[1] = coevo.cg("G1", 8, ["A", "B", "D"], seed_population=old, seed_members=("B", "A"))

@@ -1,6 +1,6 @@
 """``hcce criteria`` (issue 7): the statistics against hand-computed cases and against simulated
 agents whose answers are known (win-stay only succeeds in (1 - 0.5^f)^2 of lifetimes from
-trial f on, DESIGN §7; win-stay lose-shift always, and re-adapts one trial after a reversal),
+trial f on, docs/model.md §7; win-stay lose-shift always, and re-adapts one trial after a reversal),
 the wiring of :func:`criteria` with those agents in place of the brain, then the real command
 end to end on tiny champions (random genomes of the tiny stage-1 / stage-2 experiments)."""
 
@@ -161,7 +161,7 @@ def simulate(schedule, lifetimes: int, rng, mode: str = "wsls"):
 
 def test_win_stay_only_succeeds_far_less_often_than_lose_shift() -> None:
     """Win-stay with a random draw after a loss finds a cue's arm by trial f with probability
-    1 - 0.5^f, so success from trial f on is (1 - 0.5^f)^2: DESIGN §7's 56% for f = 2, about
+    1 - 0.5^f, so success from trial f on is (1 - 0.5^f)^2: docs/model.md §7's 56% for f = 2, about
     77% for the criterion's f = 3. Win-stay lose-shift is right from the second trial on."""
     rng = np.random.default_rng(7)
     for strategy in (OS, SS):

@@ -1,5 +1,5 @@
-"""Experiment files: the shipped ones parse and hold DESIGN §7's hierarchy; bad files get a
-one-line error naming file, line and problem; the secondary score follows DESIGN §5."""
+"""Experiment files: the shipped ones parse and hold docs/model.md §7's hierarchy; bad files get a
+one-line error naming file, line and problem; the secondary score follows docs/model.md §5."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def test_redesign_is_the_papers_fig4() -> None:
 
 
 def test_redesign_pm_is_redesign_without_pfc_to_m1() -> None:
-    # DESIGN §7's option: the same Fig. 4 redesign with PFC->M1 dropped from the model and CG2.
+    # docs/model.md §7: the same Fig. 4 redesign with PFC->M1 dropped from the model and CG2.
     full, pm = resolve_experiment("redesign"), resolve_experiment("redesign-pm")
     assert "PFC->M1" not in {link.name for link in pm.model.links}
     assert {link.name for link in full.model.links} - {link.name for link in pm.model.links} == {

@@ -1,4 +1,4 @@
-"""Decoding of cortical and link genomes against hand-computed values (DESIGN §3.3–§3.4),
+"""Decoding of cortical and link genomes against hand-computed values (docs/model.md §3.3–§3.4),
 and the clear errors for bad genomes and bad network descriptions."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The batched JAX network step against the NumPy/float64 reference, and hand-computed cases
-(DESIGN §3.1, §3.5): radius 0, per-link means, inactive terminals, readout, recompilation."""
+(docs/model.md §3.1, §3.5): radius 0, per-link means, inactive terminals, readout, recompilation."""
 
 from __future__ import annotations
 

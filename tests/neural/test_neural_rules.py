@@ -1,5 +1,5 @@
-"""The 10 plasticity rules (DESIGN §3.2): the coefficient form equals each rule's own function
-and the reference table, and the rules keep w in [0, 1] by themselves (all but Oja)."""
+"""The 10 plasticity rules (docs/model.md §3.2): the coefficient form equals each rule's own
+function and the reference table, and the rules keep w in [0, 1] by themselves (all but Oja)."""
 
 from __future__ import annotations
 

@@ -14,6 +14,7 @@ from experiment_cases import STAGE_1, write
 from hcce import coevo, parallel
 from hcce.cli import app
 from hcce.experiments.evaluator import backend_evaluator
+from hcce.experiments.loop import evolve
 from hcce.experiments.runner import prepare, resolve_experiment
 
 
@@ -27,8 +28,8 @@ def test_local_backend_is_the_evaluator(experiment) -> None:
     setup = prepare(exp, {}, "jax")
     with parallel.make_backend("local", exp, "jax", factory=backend_evaluator) as local:
         assert local.describe()["evaluation"] == "local"
-        a, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), local, 1)
-    b, _ = coevo.run(setup.engine, coevo.init(setup.engine, 1), setup.evaluator, 1)
+        a, _ = evolve(setup.engine, local, 1, state=coevo.init(setup.engine, 1))
+    b, _ = evolve(setup.engine, setup.evaluator, 1, state=coevo.init(setup.engine, 1))
     for name in setup.engine.names:
         np.testing.assert_array_equal(a.fitness[name], b.fitness[name])
 

@@ -15,6 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "experiments"))
 from experiment_cases import STAGE_1, write  # noqa: E402
 from hcce import coevo, parallel, store  # noqa: E402
 from hcce.experiments.evaluator import backend_evaluator  # noqa: E402
+from hcce.experiments.loop import evolve  # noqa: E402
 from hcce.experiments.runner import prepare, resolve_experiment, run_experiment  # noqa: E402
 
 # ray.init forks its daemons from this process, where JAX is imported: JAX warns at the fork
@@ -105,7 +106,7 @@ def test_killed_actor_and_straggler_epochs_complete(cluster, experiment) -> None
     exp = resolve_experiment(experiment)
     setup = prepare(exp, {}, "jax")
     local = coevo.init(setup.engine, seed=3)
-    local, _ = coevo.run(setup.engine, local, setup.evaluator, n_epochs=3)
+    local, _ = evolve(setup.engine, setup.evaluator, 3, state=local)
     with parallel.make_backend("ray", exp, "jax", factory=backend_evaluator, workers=2) as backend:
         state = coevo.init(setup.engine, seed=3)
         state, _ = coevo.epoch(setup.engine, state, backend)  # warm: both actors compiled

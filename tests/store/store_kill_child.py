@@ -13,6 +13,8 @@ import argparse
 import sys
 import time
 
+from hcce.experiments.loop import evolve
+
 CONFIG = 'experiment = "kill-toy"\nepochs = 10\n'
 SEED = 123
 DIMS = {"A": 3, "B": 2, "C": 4}
@@ -42,7 +44,7 @@ def run_toy(run_dir, epochs: int, on_epoch=None, config: str = CONFIG) -> None:
 
     engine, evaluate = engine_and_evaluator()
     with store.RunDir.create(run_dir, config, "kill-toy", seed=SEED, resume=True) as run:
-        state = store.evolve(run, engine, evaluate, epochs, on_epoch=on_epoch)
+        state, _ = evolve(engine, evaluate, epochs, run=run, on_epoch=on_epoch)
         champion = coevo.select_champion(engine, state, evaluate)
         store.save_coevo_champion(run, champion, {"toy": True})
         run.finish({"best_score": state.best_score})

@@ -9,6 +9,7 @@ import pytest
 
 from hcce import coevo, store
 from hcce.coevo.toys import separable_evaluator, separable_targets
+from hcce.experiments.loop import evolve
 from hcce.store import RunDir, StoreError, champion_path, load_champion, save_champion
 from hcce.store import champion as champion_mod
 
@@ -59,7 +60,7 @@ def test_run_champion_from_the_engine(tmp_path) -> None:
     engine = coevo.make_engine(species)
     evaluate = separable_evaluator(separable_targets({"A": 3, "B": 2}, 1), jitter=0.1)
     with RunDir.create(tmp_path / "run", "x = 1", "toy", seed=5) as run:
-        state = store.evolve(run, engine, evaluate, 3)
+        state, _ = evolve(engine, evaluate, 3, run=run)
         champ = coevo.select_champion(engine, state, evaluate, n_candidates=3, n_lifetimes=4)
         store.save_coevo_champion(run, champ, MODEL, meta={"epochs": 3})
         run.finish({"champion_score": champ.score})

@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 
 from hcce import store
 from hcce.cli import app
+from hcce.experiments.loop import evolve
 from hcce.store import KeepPolicy, RunDir, StoreError
 
 CHILD = Path(child.__file__).resolve()
@@ -97,7 +98,7 @@ def _partial(tmp_path: Path, epochs: int = 6, keep: KeepPolicy | None = None) ->
     engine, evaluate = child.engine_and_evaluator()
     run_dir = tmp_path / "run"
     with RunDir.create(run_dir, child.CONFIG, "kill-toy", seed=child.SEED, keep=keep) as run:
-        store.evolve(run, engine, evaluate, epochs)
+        evolve(engine, evaluate, epochs, run=run)
     return run_dir
 
 

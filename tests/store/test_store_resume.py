@@ -1,5 +1,6 @@
-"""Resume after a real kill continues from the last complete epoch and ends identical, bit for
-bit, to an uninterrupted run with the same seed (DESIGN §8); a damaged checkpoint is refused."""
+"""Resume after a real kill continues from the last complete epoch and ends identical, bit
+for bit, to an uninterrupted run with the same seed (docs/model.md §8); a damaged checkpoint
+is refused."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import pytest
 import store_kill_child as child
 
 from hcce import coevo, store
+from hcce.experiments.loop import evolve
 from hcce.store import RunDir, StoreError
 
 CHILD = Path(child.__file__).resolve()
@@ -77,7 +79,7 @@ def test_resume_refuses_a_damaged_latest_checkpoint(tmp_path, damage) -> None:
     engine, evaluate = child.engine_and_evaluator()
     run_dir = tmp_path / "r"
     with RunDir.create(run_dir, child.CONFIG, "kill-toy", seed=child.SEED) as run:
-        store.evolve(run, engine, evaluate, 4)
+        evolve(engine, evaluate, 4, run=run)
     npz = run_dir / "checkpoints" / "epoch_000004.npz"
     data = npz.read_bytes()
     if damage == "truncate":
@@ -94,7 +96,7 @@ def test_resume_refuses_a_damaged_latest_checkpoint(tmp_path, damage) -> None:
 def test_checkpoint_of_another_hierarchy_is_named(tmp_path) -> None:
     engine, evaluate = child.engine_and_evaluator()
     with RunDir.create(tmp_path / "r", child.CONFIG, "kill-toy", seed=child.SEED) as run:
-        store.evolve(run, engine, evaluate, 2)
+        evolve(engine, evaluate, 2, run=run)
         other = coevo.make_engine(
             [coevo.cg("top", 12, ["A"], fitness={"task": "score"}), coevo.ps("A", 9, 3)]
         )

@@ -188,7 +188,8 @@ def test_unwritable_output_directory(tmp_path) -> None:
 
 
 def test_importing_the_store_does_not_import_jax() -> None:
-    """The CLI sets XLA flags before JAX is imported (DESIGN §10), and may import the store."""
+    """The CLI sets XLA flags before JAX is imported (docs/model.md §10); it may import the
+    store."""
     code = "import sys, hcce.store; sys.exit('jax' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
 

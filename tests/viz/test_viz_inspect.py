@@ -1,4 +1,4 @@
-"""``hcce inspect``: the decoded champion of a known genome, checked against DESIGN §3.3–§3.4
+"""``hcce inspect``: the decoded champion of a known genome, checked against docs/model.md §3.3–§3.4
 computed by hand here, and the CLI naming every agent, link and species."""
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def test_inspect_matches_the_design_decoding(champion_file: Path) -> None:
     assert list(rows) == list(SETS)
     for s, name in enumerate(SETS):
         row = rows[name]
-        rho = min(9, math.floor(10 * RULE[s]))  # DESIGN §3.3, by hand
+        rho = min(9, math.floor(10 * RULE[s]))  # docs/model.md §3.3, by hand
         assert float(row[1]) == pytest.approx(0.6 * RADIUS[s], rel=1e-3, abs=1e-9)
         assert int(row[2]) == rho and " ".join(row[3:-4]) == RULE_NAMES[rho]
         assert float(row[-4]) == pytest.approx(0.3 * 10 ** (-3 * (1 - ETA[s])), rel=1e-3)

@@ -1,4 +1,4 @@
-"""The batched API gives what stepping each robot alone gives (DESIGN §2, §4)."""
+"""The batched API gives what stepping each robot alone gives (docs/model.md §2, §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Property tests of the body/wall collision (DESIGN §4), against a float64 NumPy oracle.
+"""Property tests of the body/wall collision (docs/model.md §4), against a float64 NumPy oracle.
 
 For random starting poses and wheel-speed sequences: the robot never ends a step overlapping
 a wall, every reverted move is exactly one bump (and every bump a reverted move), and a robot

@@ -1,4 +1,4 @@
-"""Bad input gives a clear, one-line error naming the offending item (DESIGN §4)."""
+"""Bad input gives a clear, one-line error naming the offending item (docs/model.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Gymnasium env ``hcce/TMaze-v0`` (DESIGN §4): checker, rendering, same numbers."""
+"""The Gymnasium env ``hcce/TMaze-v0`` (docs/model.md §4): checker, rendering, same numbers."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The delayed-response protocol (DESIGN §4, §5) with scripted robots, against arithmetic."""
+"""The delayed-response protocol (docs/model.md §4, §5) with scripted robots, against arithmetic."""
 
 from __future__ import annotations
 

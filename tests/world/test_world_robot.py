@@ -1,4 +1,4 @@
-"""Kinematics and collision of the robot body against arithmetic (DESIGN §4)."""
+"""Kinematics and collision of the robot body against arithmetic (docs/model.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Sensor readings at hand-placed poses, against arithmetic (DESIGN §4)."""
+"""Sensor readings at hand-placed poses, against arithmetic (docs/model.md §4)."""
 
 from __future__ import annotations
 

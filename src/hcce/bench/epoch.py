@@ -34,7 +34,6 @@ def next_epoch(run_dir: Path, quick: bool):
     """The run's experiment (with its world shortened when ``quick``), the next epoch's
     genomes ``{PS name: [K, d]}``, its evaluation key and epoch number."""
     from hcce import coevo, store
-    from hcce.coevo import assembly, keys
     from hcce.experiments.runner import prepare, resolve_experiment, resolve_sources
     from hcce.store.ecosystem import load_state
 
@@ -45,12 +44,11 @@ def next_epoch(run_dir: Path, quick: bool):
     state = load_state(run, engine)
     if state is None:
         raise HcceError(f"{run_dir}: the run has no checkpoint yet; nothing to benchmark")
-    pops, asm = coevo.epoch_assemblies(engine, state)
-    batch = assembly.batch(engine.hierarchy, pops, asm.unique)
+    asked = coevo.ask(engine, state)
     if quick:
         world = dataclasses.replace(exp.world, trials=1, pair_steps=50)
         exp = dataclasses.replace(exp, world=world)
-    return exp, batch, keys.evaluation_key(state.seed, state.epoch), state.epoch
+    return exp, asked.batch, asked.key, asked.epoch
 
 
 def _digest(out: dict) -> str:

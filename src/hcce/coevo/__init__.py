@@ -14,7 +14,10 @@ Declare the hierarchy as data, build an engine, run epochs::
     ]
     engine = coevo.make_engine(species, coevo.EngineConfig(coverage="best", chunk_size=64))
     state = coevo.init(engine, seed=0)
-    state, logs = coevo.run(engine, state, evaluate, n_epochs=30)
+    for _ in range(30):                      # or ask -> evaluate -> tell, the loop yours:
+        state, log = coevo.epoch(engine, state, evaluate)
+        # asked = coevo.ask(engine, state); measures = my_backend(asked.batch, asked.key)
+        # state, log = coevo.tell(engine, state, asked, measures)
     champion = coevo.select_champion(engine, state, evaluate)
     arrays, meta = coevo.to_data(engine.hierarchy, state)   # .npz + JSON, data only
 
@@ -38,14 +41,15 @@ per fresh lifetime, with a key no epoch used (:mod:`.keys`).
 
 from .champion import Champion, select_champion
 from .engine import (
+    Asked,
     Engine,
     Evaluate,
+    ask,
     epoch,
-    epoch_assemblies,
     evaluate_batch,
     init,
     make_engine,
-    run,
+    tell,
 )
 from .errors import (
     CheckpointError,
@@ -63,6 +67,7 @@ from .state import EcoState, from_data, to_data
 
 __all__ = [
     "FUNCTIONS",
+    "Asked",
     "Champion",
     "CheckpointError",
     "CoevoError",
@@ -78,11 +83,11 @@ __all__ = [
     "Operators",
     "SeedError",
     "SpeciesSpec",
+    "ask",
     "build_hierarchy",
     "cg",
     "compile_expression",
     "epoch",
-    "epoch_assemblies",
     "evaluate_batch",
     "from_data",
     "init",
@@ -90,7 +95,7 @@ __all__ = [
     "max_prod",
     "ps",
     "register_fitness",
-    "run",
     "select_champion",
+    "tell",
     "to_data",
 ]

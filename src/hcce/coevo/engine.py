@@ -1,17 +1,21 @@
-"""The epoch loop of HCCE (docs/model.md §6): vary, assemble, evaluate, assign fitness, log.
+"""The epoch of HCCE (docs/model.md §6) as ``ask`` (what to evaluate) and ``tell`` (measures in,
+fitness and next state out): vary, assemble, evaluate, assign fitness, log.
 
 One epoch ``e`` (``state.epoch == e`` before it):
 
-1. if ``e > 0``, every evolving species takes one evolutionary step from the fitness of
-   epoch ``e - 1`` (operators stream of epoch ``e``; :mod:`.operators`);
-2. every top-CG individual resolves to an assembly, plus coverage (:mod:`.assembly`);
-3. the distinct assemblies go to ``evaluate`` as one batch (optionally in fixed-size
-   chunks), all with the epoch's evaluation key (common random numbers);
-4. eq. (2) then eq. (1) give each individual its fitness (:mod:`.fitness`);
-5. the best assembly (by the top species' expression) is kept for next epoch's coverage,
-   and per-species statistics are returned.
+1. ``ask``: if ``e > 0``, every evolving species takes one evolutionary step from the fitness
+   of epoch ``e - 1`` (operators stream of epoch ``e``; :mod:`.operators`); every top-CG
+   individual resolves to an assembly, plus coverage (:mod:`.assembly`); the distinct
+   assemblies are the batch to evaluate, all with the epoch's evaluation key (common random
+   numbers), optionally in fixed-size chunks;
+2. whoever drives the loop evaluates them (:func:`evaluate_batch`, or a distributed backend);
+3. ``tell``: eq. (2) then eq. (1) give each individual its fitness (:mod:`.fitness`); the best
+   assembly (by the top species' expression) is kept for next epoch's coverage, and
+   per-species statistics are returned.
 
-So the returned state holds each population together with its own fitness.
+So the returned state holds each population together with its own fitness. :func:`epoch` is
+the three in one call; the loop over epochs, with persistence, belongs to the caller
+(:mod:`hcce.experiments.loop`).
 """
 
 from __future__ import annotations
@@ -157,11 +161,27 @@ def species_stats(
     return out
 
 
-def epoch_assemblies(
-    engine: Engine, state: EcoState
-) -> tuple[list[np.ndarray], assembly.Assemblies]:
-    """The populations of epoch ``state.epoch`` (after variation) and its assemblies, as
-    :func:`epoch` evaluates them (``assembly.batch(h, pops, asm.unique)``)."""
+@dataclass(frozen=True, eq=False)
+class Asked:
+    """What epoch ``epoch`` asks to have evaluated: the populations after variation, their
+    assemblies, the distinct assemblies as one batch (member -> genomes), and the key and
+    chunk size to evaluate them with."""
+
+    epoch: int
+    populations: list[np.ndarray]
+    assemblies: assembly.Assemblies
+    batch: Batch
+    key: jax.Array
+    chunk_size: int | None
+
+    @property
+    def size(self) -> int:
+        """Distinct assemblies to evaluate."""
+        return self.assemblies.n_unique
+
+
+def ask(engine: Engine, state: EcoState) -> Asked:
+    """Vary and assemble epoch ``state.epoch``: what :func:`tell` needs measures of."""
     h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
     pops = [np.asarray(state.populations[n]) for n in h.names]
     if e > 0:
@@ -180,16 +200,27 @@ def epoch_assemblies(
             )
     cov_words = keys.stream_words(seed, e, keys.STREAM_COVERAGE) if cfg.coverage != "none" else ()
     best_prev = state.best_assembly if np.all(state.best_assembly >= 0) else None
-    return pops, assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
-
-
-def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState, dict]:
-    """One epoch; returns the new state and the epoch's log (plain, JSON-able)."""
-    h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
-    pops, asm = epoch_assemblies(engine, state)
-    measures = evaluate_batch(
-        evaluate, assembly.batch(h, pops, asm.unique), keys.evaluation_key(seed, e), cfg.chunk_size
+    asm = assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
+    return Asked(
+        epoch=e,
+        populations=pops,
+        assemblies=asm,
+        batch=assembly.batch(h, pops, asm.unique),
+        key=keys.evaluation_key(seed, e),
+        chunk_size=cfg.chunk_size,
     )
+
+
+def tell(
+    engine: Engine, state: EcoState, asked: Asked, measures: Mapping[str, Mapping[str, object]]
+) -> tuple[EcoState, dict]:
+    """The measures of ``asked.batch`` (task -> measure -> one value per distinct assembly)
+    in; the next state and the epoch's log (plain, JSON-able) out."""
+    h, seed, e = engine.hierarchy, state.seed, state.epoch
+    if asked.epoch != e:
+        raise EvaluationError(f"tell: asked for epoch {asked.epoch}, the state is at epoch {e}")
+    pops, asm = asked.populations, asked.assemblies
+    measures = _check_measures(measures, asm.n_unique)
     per_task: list[np.ndarray] = []
     fitness, secondary = assign(h, asm, measures, per_task)
 
@@ -218,12 +249,8 @@ def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState
     return new, log
 
 
-def run(
-    engine: Engine, state: EcoState, evaluate: Evaluate, n_epochs: int
-) -> tuple[EcoState, list[dict]]:
-    """``n_epochs`` epochs from ``state``; resuming from a checkpoint gives the same result."""
-    logs = []
-    for _ in range(n_epochs):
-        state, log = epoch(engine, state, evaluate)
-        logs.append(log)
-    return state, logs
+def epoch(engine: Engine, state: EcoState, evaluate: Evaluate) -> tuple[EcoState, dict]:
+    """One epoch in one call: :func:`ask`, :func:`evaluate_batch`, :func:`tell`."""
+    asked = ask(engine, state)
+    measures = evaluate_batch(evaluate, asked.batch, asked.key, asked.chunk_size)
+    return tell(engine, state, asked, measures)

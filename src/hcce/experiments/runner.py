@@ -1,5 +1,6 @@
-"""Running an experiment end to end: sources, engine, evaluator, run directory, epochs with
-checkpoints and metrics, champion by re-evaluation (docs/model.md §6–§8).
+"""Running an experiment end to end: sources, engine, evaluator, run directory, the epoch loop
+(:mod:`hcce.experiments.loop`: ask, evaluate, tell, persist), champion by re-evaluation
+(docs/model.md §6–§8).
 
 Source runs named in an experiment (``seed = { run = "motor" }``, ``from = "wm-ss"``) are run
 directories: given explicitly (``sources={"motor": PATH}``), else the sibling directory of that
@@ -30,6 +31,7 @@ from hcce.brain.rollout import chunk_for_memory, device_memory_budget
 from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, backend_evaluator, measure_names
+from hcce.experiments.loop import OnEpoch, evolve
 from hcce.experiments.replay import load_with_experiment
 from hcce.experiments.spec import (
     Experiment,
@@ -186,7 +188,6 @@ def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = 
     return Setup(exp, engine, evaluator, name)
 
 
-OnEpoch = Callable[[coevo.EcoState, dict], None]
 Stop = Callable[[coevo.EcoState, coevo.Engine, Callable], bool]
 
 
@@ -310,8 +311,8 @@ def run_experiment(
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
         halt = None if stop is None else (lambda st: stop(st, setup.engine, evaluate))
         try:
-            state = store.evolve(
-                run, setup.engine, evaluate, n_epochs, on_epoch=on_epoch, stop=halt
+            state, _ = evolve(
+                setup.engine, evaluate, n_epochs, run=run, on_epoch=on_epoch, stop=halt
             )
         except KeyboardInterrupt:
             run.mark_interrupted()

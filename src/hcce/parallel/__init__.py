@@ -20,7 +20,7 @@ lifetimes) -> evaluate``, a module-level function passed by reference (the exper
 
     with parallel.make_backend("ray", experiment, "jax", factory=backend_evaluator,
                                workers=2) as evaluate:
-        state, logs = coevo.run(engine, state, evaluate, n_epochs=10)
+        state, logs = evolve(engine, evaluate, 10, state=state)  # hcce.experiments.loop
 
 Ray is an optional extra (``pip install "hcce[ray]"``), imported only by the ``ray`` backend.
 """

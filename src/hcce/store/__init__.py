@@ -10,7 +10,7 @@ SQLite. Every write is atomic (temp file, fsync, rename); every failure is a one
     from hcce import store
 
     with store.RunDir.create("runs/wm-ss", config_text, "wm-ss", seed=7, resume=True) as run:
-        state = store.evolve(run, engine, evaluate, n_epochs=70)
+        state, _ = evolve(engine, evaluate, 70, run=run)    # hcce.experiments.loop
         store.save_coevo_champion(run, coevo.select_champion(engine, state, evaluate), model)
         run.finish({"best_score": state.best_score})
 
@@ -31,10 +31,10 @@ from .champion import (
 from .checkpoints import Checkpoint, Checkpoints, KeepPolicy
 from .ecosystem import (
     champion_data,
-    evolve,
     load_state,
     log_rows,
     record_epoch,
+    resume_point,
     save_coevo_champion,
     save_state,
 )
@@ -54,12 +54,12 @@ __all__ = [
     "StoreError",
     "champion_data",
     "champion_path",
-    "evolve",
     "latest_build",
     "load_champion",
     "load_state",
     "log_rows",
     "record_epoch",
+    "resume_point",
     "save_champion",
     "save_coevo_champion",
     "save_state",

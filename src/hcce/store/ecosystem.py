@@ -1,25 +1,27 @@
 """The run store and the coevo engine together: checkpoint, log and resume an evolution.
 
-:func:`evolve` is the loop a CLI runs::
+The loop itself is the runner's (:mod:`hcce.experiments.loop`); the store only persists::
 
     with RunDir.create(out, config_text, "wm-ss", seed=7, resume=True) as run:
-        state = evolve(run, engine, evaluate, n_epochs=70, on_epoch=progress)
+        state = resume_point(run, engine)                   # None: a fresh run
+        ...                                                 # ask, evaluate, tell
+        record_epoch(run, engine, state, log, wall_time)    # after every epoch
         save_coevo_champion(run, coevo.select_champion(engine, state, evaluate), model_toml)
         run.finish({"best_score": state.best_score})
 
-Per epoch it appends the engine's log to the metrics database, then checkpoints the whole
-ecosystem (:func:`hcce.coevo.to_data`) as checkpoint ``state.epoch`` (= epochs completed, so
-``epoch_000003`` is the state after metrics epochs 0, 1, 2); the checkpoint's record keeps a
-copy of its epoch's metrics rows. Resuming loads the newest checkpoint (refusing a damaged one),
-drops metrics of later epochs, rebuilds from those copies any earlier epoch the database lost
-(refusing when a copy is gone with a pruned checkpoint) and goes on; since the RNG state is
-``(seed, epoch)``, the result equals an uninterrupted run bit for bit.
+Per epoch :func:`record_epoch` appends the engine's log to the metrics database, then
+checkpoints the whole ecosystem (:func:`hcce.coevo.to_data`) as checkpoint ``state.epoch``
+(= epochs completed, so ``epoch_000003`` is the state after metrics epochs 0, 1, 2); the
+checkpoint's record keeps a copy of its epoch's metrics rows. Resuming (:func:`resume_point`)
+loads the newest checkpoint (refusing a damaged one), drops metrics of later epochs, rebuilds
+from those copies any earlier epoch the database lost (refusing when a copy is gone with a
+pruned checkpoint) and goes on; since the RNG state is ``(seed, epoch)``, the result equals an
+uninterrupted run bit for bit.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -33,8 +35,6 @@ from .rundir import RunDir
 
 if TYPE_CHECKING:  # the engine imports JAX; importing the store must not (docs/model.md §10)
     from .. import coevo
-
-OnEpoch = Callable[["coevo.EcoState", dict], None]
 
 
 def save_state(
@@ -165,36 +165,16 @@ def record_epoch(
     save_state(run, engine, state, metrics_copy(species, measures, values, wall_time))
 
 
-def evolve(
-    run: RunDir,
-    engine: coevo.Engine,
-    evaluate: coevo.Evaluate,
-    n_epochs: int,
-    *,
-    on_epoch: OnEpoch | None = None,
-    stop: Callable[[coevo.EcoState], bool] | None = None,
-) -> coevo.EcoState:
-    """Run (or resume) until ``n_epochs`` epochs are complete, checkpointing each one, or
-    until ``stop(state)`` says so. ``stop`` is asked before every epoch, so a resumed run
-    asks it again where an uninterrupted one last did and stops where that one stopped."""
-    from .. import coevo
-
+def resume_point(run: RunDir, engine: coevo.Engine) -> coevo.EcoState | None:
+    """Where a run goes on: its newest checkpoint's ecosystem (``None`` for a fresh run),
+    with the metrics database made to hold exactly the complete epochs before it (later
+    epochs dropped, lost ones rebuilt from the checkpoints' copies). Refuses a read-only run
+    before anything is changed."""
     run._check_writable()
     state = load_state(run, engine)
-    if state is None:
-        state = coevo.init(engine, run.seed)
-    run.metrics().truncate_after(state.epoch - 1)
-    restore_metrics(run, state.epoch)
-    first = True
-    while state.epoch < n_epochs and not (stop is not None and stop(state)):
-        if first:  # the first epoch of a process is where its evaluator compiles
-            faults.point("compile")
-            first = False
-        t0 = time.perf_counter()
-        state, log = coevo.epoch(engine, state, evaluate)
-        record_epoch(run, engine, state, log, time.perf_counter() - t0)
-        if on_epoch is not None:
-            on_epoch(state, log)
+    done = 0 if state is None else state.epoch
+    run.metrics().truncate_after(done - 1)
+    restore_metrics(run, done)
     return state
 
 
