@@ -194,7 +194,7 @@ def _fake_replay(champion, task, lifetimes, seed, lesion=(), backend="auto", tra
 def _champion(text: str, source: str) -> rp.Champion:
     exp = experiment_from_text(text, source)
     genomes = {n: np.zeros(k) for n, k in exp.model.genome_lengths().items()}
-    return rp.Champion(exp, genomes, source, {})
+    return rp.champion_of(exp, genomes, source)
 
 
 def test_criteria_wiring_with_simulated_agents(monkeypatch) -> None:

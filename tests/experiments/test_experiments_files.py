@@ -204,19 +204,18 @@ def test_an_accelerator_chunk_is_the_largest_that_fits_its_memory() -> None:
     configured one while XLA's memory analysis of the compiled rollout fits the budget; on a
     CPU (no budget) it is the configured one. Oracle: the compiled program at the chosen size
     fits, one chunk more does not (or the epoch's bound stopped it)."""
-    from hcce.experiments.evaluator import Evaluator
-    from hcce.experiments.runner import evaluation_chunk
+    from hcce.experiments.evaluator import Evaluator, evaluation_chunk
 
     exp = experiment_from_text(STAGE_1, "s1")
     evaluate = Evaluator(exp, "jax")
     chunk = exp.evaluation.chunk_size
-    assert evaluation_chunk(exp, evaluate, None) == chunk
+    assert evaluation_chunk(evaluate, None) == chunk
     one, two = evaluate.memory_bytes(chunk), evaluate.memory_bytes(2 * chunk)
     assert one < two < 3 * one  # memory grows with the batch, about linearly
     budget = one + 2 * (two - one) + (two - one) // 2  # room for three chunks and a half
-    picked = evaluation_chunk(exp, evaluate, budget)
+    picked = evaluation_chunk(evaluate, budget)
     assert picked == 3 * chunk
     assert evaluate.memory_bytes(picked) <= budget < evaluate.memory_bytes(picked + chunk)
-    assert evaluation_chunk(exp, evaluate, one // 2) == chunk  # never below the configured
+    assert evaluation_chunk(evaluate, one // 2) == chunk  # never below the configured
     cap = epoch_budget(exp)["max_evaluations"]
-    assert evaluation_chunk(exp, evaluate, 10**15) == -(-cap // chunk) * chunk
+    assert evaluation_chunk(evaluate, 10**15) == -(-cap // chunk) * chunk

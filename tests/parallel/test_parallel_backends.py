@@ -28,6 +28,7 @@ def test_local_backend_is_the_evaluator(experiment) -> None:
     setup = prepare(exp, {}, "jax")
     with parallel.make_backend("local", exp, "jax", factory=backend_evaluator) as local:
         assert local.describe()["evaluation"] == "local"
+        assert local.chunk_size == local.describe()["chunk_size"] == exp.evaluation.chunk_size
         a, _ = evolve(setup.engine, local, 1, state=coevo.init(setup.engine, 1))
     b, _ = evolve(setup.engine, setup.evaluator, 1, state=coevo.init(setup.engine, 1))
     for name in setup.engine.names:
@@ -86,3 +87,22 @@ def test_unreachable_address_is_one_line_before_any_work(experiment, tmp_path) -
     assert result.exit_code == 2
     assert "cannot reach a Ray cluster at 127.0.0.1:1" in result.output
     assert not out.exists()
+
+
+def test_workers_whose_devices_size_chunks_differently_are_refused() -> None:
+    """One chunk shape is compiled on every worker: workers whose devices pick different
+    chunk sizes (e.g. GPUs of two memory sizes) are refused before any work."""
+    import jax
+
+    import hcce
+    from hcce.brain.build_class import build_class
+    from hcce.parallel.ray_backend import RayBackend
+
+    def info(pid: int, chunk: int) -> dict:
+        return {"version": hcce.__version__, "error": None, "jax": jax.__version__,
+                "brain": "jax", "build": build_class("jax"), "node": "n", "pid": pid,
+                "chunk_size": chunk}  # fmt: skip
+
+    assert len(RayBackend._checked(None, [info(1, 64), info(2, 64)])) == 2
+    with pytest.raises(parallel.BackendError, match=r"chunks differently \(64, 128 assemblies\)"):
+        RayBackend._checked(None, [info(1, 64), info(2, 128)])

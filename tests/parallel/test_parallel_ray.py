@@ -64,6 +64,8 @@ def test_ray_matches_local(cluster, experiment, local_run, tmp_path, workers) ->
     assert record["evaluation"] == "ray"
     assert record["workers"] == workers
     assert record["brain"] == "jax"
+    # the chunk shape the workers' devices chose (a CPU: the experiment's)
+    assert record["chunk_size"] == resolve_experiment(experiment).evaluation.chunk_size
     assert store.RunDir.open(local_run).info["backend"]["evaluation"] == "local"
 
 

@@ -202,8 +202,8 @@ def _from_source(
 def engine_config(
     exp: Experiment, measures: Mapping[str, tuple[str, ...]], chunk_size: int | None = None
 ) -> EngineConfig:
-    """``chunk_size``: the evaluation chunk (default the experiment's; see
-    ``hcce.experiments.runner.evaluation_chunk`` for accelerators)."""
+    """``chunk_size``: the evaluation chunk (default the experiment's; the evaluating
+    device's: ``hcce.experiments.evaluator.Evaluator.chunk_size``)."""
     ev = exp.evaluation
     return EngineConfig(
         coverage=ev.coverage,

@@ -20,7 +20,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, scalar_names, update
-from hcce.brain.rollout import Reducer, RolloutConfig, compiled_bytes, run_lifetimes
+from hcce.brain.rollout import (
+    Reducer,
+    RolloutConfig,
+    chunk_for_memory,
+    compiled_bytes,
+    device_memory_budget,
+    run_lifetimes,
+)
 from hcce.coevo.keys import lifetime_keys
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
@@ -112,6 +119,13 @@ class Evaluator:
         args = self._arguments(batch, jax.random.key(0))
         return compiled_bytes(*args, self._config, self._reducer)
 
+    def chunk_size(self) -> int:
+        """Assemblies per evaluation call on the device this evaluator runs on
+        (:func:`evaluation_chunk` with half its memory as the budget): the same on every
+        device of one kind, so a run resumed on one keeps its chunk shape (XLA's reductions
+        may differ in the last bits between shapes)."""
+        return evaluation_chunk(self, device_memory_budget())
+
     def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
         """Per task and measure, ``[lifetimes, K]`` arrays (and per-trial ``[L, K, T]``)."""
         tasks = list(self.experiment.tasks)
@@ -126,6 +140,21 @@ class Evaluator:
                 if np.ndim(v) >= 1
             }
         return out
+
+
+def evaluation_chunk(evaluator: Evaluator, budget: int | None) -> int:
+    """Assemblies per evaluation call. On a CPU (``budget`` None) the experiment's
+    ``chunk_size``, sized for the cache; on an accelerator the largest multiple of it whose
+    compiled rollout fits ``budget`` bytes, up to an epoch's bound on evaluations: one call
+    then fills the device."""
+    from hcce.experiments.summary import epoch_budget
+
+    exp = evaluator.experiment
+    chunk = exp.evaluation.chunk_size
+    if budget is None:
+        return chunk
+    cap = epoch_budget(exp)["max_evaluations"]
+    return chunk_for_memory(chunk, evaluator.memory_bytes, budget, cap)
 
 
 def backend_evaluator(experiment: Experiment | str, brain: str, lifetimes: int) -> Evaluator:

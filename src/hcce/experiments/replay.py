@@ -8,8 +8,8 @@ the replay branch of the key tree (:func:`hcce.coevo.keys.replay_lifetime_keys`)
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -31,34 +31,44 @@ SCALARS = tuple(m.name for m in CATALOG)
 
 @dataclass(frozen=True)
 class Champion:
+    """A loaded champion, the one type every command reads a champion as: the experiment it
+    was evolved in, one genome per PS species (agents and links; float64, flat), the ID genomes
+    of its CG species, where it came from and its file's record (empty for one just chosen)."""
+
     experiment: Experiment
     genomes: dict[str, np.ndarray]  # PS species only, one genome each
     source: str
     record: dict
+    groups: dict[str, np.ndarray] = field(default_factory=dict)  # CG species' ID genomes
+
+    @property
+    def every_genome(self) -> dict[str, np.ndarray]:
+        """Every species' genome, PS and CG (a redesign's source reads them all)."""
+        return {**self.genomes, **self.groups}
 
 
-def load_with_experiment(
-    name_or_path: str | Path, role: str = "replay"
-) -> tuple[store.ChampionFile, Experiment]:
-    """A champion file (every species' genome, CGs included) and the experiment it records:
-    the one reading of a champion, for replay and for a redesign's source; ``role`` says in
-    the error what the experiment was needed for."""
+def champion_of(
+    exp: Experiment, genomes: Mapping[str, np.ndarray], source: str, record: dict | None = None
+) -> Champion:
+    """The champion of ``exp`` whose species have these genomes (a file's or the engine's)."""
+    lengths = exp.model.genome_lengths()
+    missing = [name for name in lengths if name not in genomes]
+    if missing:
+        raise ExperimentError(f"{source}: champion has no genome for {missing[0]!r}")
+    agents = {name: np.asarray(genomes[name], np.float64).reshape(-1) for name in lengths}
+    groups = {name: np.asarray(g) for name, g in genomes.items() if name not in lengths}
+    return Champion(exp, agents, source, dict(record or {}), groups)
+
+
+def load(name_or_path: str | Path, role: str = "replay") -> Champion:
+    """A champion file, a run directory, or the name of a shipped champion, with the
+    experiment it records; ``role`` says in the error what the experiment was needed for."""
     file = store.load_champion(name_or_path)
     text = file.meta.get("experiment_text")
     if not text:
         raise ExperimentError(f"{file.source}: champion records no experiment to {role}")
-    return file, experiment_from_text(text, f"{file.source} (its experiment)")
-
-
-def load(name_or_path: str) -> Champion:
-    """A champion file, a run directory, or the name of a shipped champion."""
-    file, exp = load_with_experiment(name_or_path)
-    lengths = exp.model.genome_lengths()
-    missing = [name for name in lengths if name not in file.genomes]
-    if missing:
-        raise ExperimentError(f"{file.source}: champion has no genome for {missing[0]!r}")
-    genomes = {name: np.asarray(file.genomes[name], np.float64).reshape(-1) for name in lengths}
-    return Champion(exp, genomes, file.source, file.record)
+    exp = experiment_from_text(text, f"{file.source} (its experiment)")
+    return champion_of(exp, file.genomes, file.source, file.record)
 
 
 def with_sets(champion: Champion, sets: Sequence[str]) -> Champion:

@@ -27,18 +27,16 @@ from hcce import coevo, parallel, store
 from hcce.brain import build_class as builds
 from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
-from hcce.brain.rollout import chunk_for_memory, device_memory_budget
 from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
 from hcce.experiments.evaluator import Evaluator, backend_evaluator, measure_names
 from hcce.experiments.loop import OnEpoch, evolve
-from hcce.experiments.replay import load_with_experiment
+from hcce.experiments.replay import load
 from hcce.experiments.spec import (
     Experiment,
     ExperimentError,
     experiment_from_resolved,
 )
-from hcce.experiments.summary import epoch_budget
 
 
 def builtin_experiments() -> list[str]:
@@ -105,20 +103,18 @@ def load_source(name: str, where: str | Path) -> Source:
     fitness = {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("fitness/")}
     champion = None
     if run.champion_path.exists():
-        champion = store.load_champion(path).genomes
+        champion = load(path, f"seed source {name!r}").every_genome
     return Source(name=name, populations=pops, fitness=fitness, members=members, champion=champion)
 
 
 def champion_source(name: str, champion: str | Path) -> Source:
     """A champion as a source: every species a population of one (its individual), a CG's ID
     genes pointing at row 0 of each member; the CG members from the champion's experiment."""
-    champ, exp = load_with_experiment(champion, f"name the CG members of source {name!r}")
-    members = {d.name: tuple(d.members) for d in exp.species if d.kind == "cg"}
-    pops = {
-        s: (np.zeros_like(g) if s in members else np.asarray(g))[None]
-        for s, g in champ.genomes.items()
-    }
-    return Source(name=name, populations=pops, fitness={}, members=members, champion=champ.genomes)
+    champ = load(champion, f"name the CG members of source {name!r}")
+    members = {d.name: tuple(d.members) for d in champ.experiment.species if d.kind == "cg"}
+    genomes = champ.every_genome
+    pops = {s: (np.zeros_like(g) if s in members else g)[None] for s, g in genomes.items()}
+    return Source(name=name, populations=pops, fitness={}, members=members, champion=genomes)
 
 
 def source_dirs(exp: Experiment, out: Path, given: Mapping[str, str | Path]) -> dict[str, str]:
@@ -142,18 +138,6 @@ class Setup:
     backend: str
 
 
-def evaluation_chunk(exp: Experiment, evaluator: Evaluator, budget: int | None) -> int:
-    """Assemblies per evaluation call. On a CPU (``budget`` None) the experiment's
-    ``chunk_size``, sized for the cache; on an accelerator the largest multiple of it whose
-    compiled rollout fits ``budget`` bytes (``device_memory_budget``: half the device's
-    memory), up to an epoch's bound on evaluations: one call then fills the device."""
-    chunk = exp.evaluation.chunk_size
-    if budget is None:
-        return chunk
-    cap = epoch_budget(exp)["max_evaluations"]
-    return chunk_for_memory(chunk, evaluator.memory_bytes, budget, cap)
-
-
 def check_experiment(exp: Experiment) -> coevo.Engine:
     """The checks of :func:`prepare` that need no source run and compile nothing (``hcce
     validate``): the hierarchy, sizes, operators, fitness and secondary expressions against
@@ -173,19 +157,34 @@ def check_experiment(exp: Experiment) -> coevo.Engine:
         raise ExperimentError(f"{exp.source}: {exc}") from None
 
 
-def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = None) -> Setup:
-    """Engine and in-process evaluator of ``exp``; ``brain``: the brain step (auto, jax,
-    native; default the experiment's ``[evaluation] backend``)."""
-    name = resolve_backend(brain or exp.evaluation.backend)
-    evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
-    chunk = evaluation_chunk(exp, evaluator, device_memory_budget())
+def build_engine(
+    exp: Experiment, sources: Mapping[str, Source], chunk: int | None = None
+) -> coevo.Engine:
+    """The coevo engine of ``exp`` with its sources; ``chunk``: assemblies per evaluation
+    call (default the experiment's ``chunk_size``; the evaluating device's, once known:
+    :meth:`Evaluator.chunk_size`)."""
     try:
-        engine = coevo.make_engine(
+        return coevo.make_engine(
             build_species(exp, sources), engine_config(exp, measure_names(exp), chunk)
         )
     except coevo.CoevoError as exc:
         raise ExperimentError(f"{exp.source}: {exc}") from None
-    return Setup(exp, engine, evaluator, name)
+
+
+def with_chunk(engine: coevo.Engine, chunk: int) -> coevo.Engine:
+    """The same engine evaluating ``chunk`` assemblies per call."""
+    if engine.config.chunk_size == chunk:
+        return engine
+    return coevo.Engine(engine.hierarchy, dataclasses.replace(engine.config, chunk_size=chunk))
+
+
+def prepare(exp: Experiment, sources: Mapping[str, Source], brain: str | None = None) -> Setup:
+    """Engine and in-process evaluator of ``exp`` (tests, benchmarks; a run gets its
+    evaluator from its backend); ``brain``: the brain step (auto, jax, native; default the
+    experiment's ``[evaluation] backend``)."""
+    name = resolve_backend(brain or exp.evaluation.backend)
+    evaluator = Evaluator(exp, name, lifetimes=exp.evaluation.lifetimes)
+    return Setup(exp, build_engine(exp, sources, evaluator.chunk_size()), evaluator, name)
 
 
 Stop = Callable[[coevo.EcoState, coevo.Engine, Callable], bool]
@@ -268,7 +267,7 @@ def run_experiment(
     # a finished, busy or foreign output directory is refused before any work
     store.RunDir.check_target(out, exp.text, seed, resume=resume)
     loaded = resolve_sources(exp, out, sources or {})
-    setup = prepare(exp, loaded, brain)
+    engine = build_engine(exp, loaded)  # a bad hierarchy is named before any backend starts
     # Which species each source run holds: tells a seeded CG's new members from seeded ones.
     present = {name: sorted(src.populations) for name, src in loaded.items()}
     n_epochs = exp.epochs if epochs is None else epochs
@@ -297,6 +296,7 @@ def run_experiment(
             )
         )
         described = evaluate.describe()
+        engine = with_chunk(engine, evaluate.chunk_size)  # the evaluating device's shape
         record = resume_build(out, described["build"], allow_other_build, notify) if resume else {}
         run = stack.enter_context(
             store.RunDir.create(
@@ -309,15 +309,13 @@ def run_experiment(
         )  # fmt: skip
         if resume and (run.info.get("meta") or {}).get("epochs") != n_epochs:
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
-        halt = None if stop is None else (lambda st: stop(st, setup.engine, evaluate))
+        halt = None if stop is None else (lambda st: stop(st, engine, evaluate))
         try:
-            state, _ = evolve(
-                setup.engine, evaluate, n_epochs, run=run, on_epoch=on_epoch, stop=halt
-            )
+            state, _ = evolve(engine, evaluate, n_epochs, run=run, on_epoch=on_epoch, stop=halt)
         except KeyboardInterrupt:
             run.mark_interrupted()
             raise Interrupted(out, run.latest_checkpoint() or 0) from None
-        champion = coevo.select_champion(setup.engine, state, evaluate)
+        champion = coevo.select_champion(engine, state, evaluate)
         path = store.save_coevo_champion(
             run,
             champion,

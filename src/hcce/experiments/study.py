@@ -209,10 +209,7 @@ def _read_json(path: Path):
 def _champion_of(exp, engine, state, evaluate, source: str) -> rp.Champion:
     from hcce import coevo
 
-    champ = coevo.select_champion(engine, state, evaluate)
-    lengths = exp.model.genome_lengths()
-    genomes = {n: np.asarray(champ.genomes[n], np.float64).reshape(-1) for n in lengths}
-    return rp.Champion(exp, genomes, source, {})
+    return rp.champion_of(exp, coevo.select_champion(engine, state, evaluate).genomes, source)
 
 
 def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> dict:

@@ -19,12 +19,18 @@ class LocalBackend:
     def __init__(self, factory: Callable, experiment: Any, brain: str, lifetimes: int) -> None:
         self.evaluator = factory(experiment, brain, lifetimes)
         self.brain = self.evaluator.backend
+        self.chunk_size = self.evaluator.chunk_size()  # this process's device decides
 
     def __call__(self, batch: Mapping[str, np.ndarray], key) -> dict:
         return self.evaluator(batch, key)
 
     def describe(self) -> dict:
-        return {"evaluation": self.name, "workers": 1, "build": build_class(self.brain)}
+        return {
+            "evaluation": self.name,
+            "workers": 1,
+            "chunk_size": self.chunk_size,
+            "build": build_class(self.brain),
+        }
 
     def close(self) -> None:
         pass

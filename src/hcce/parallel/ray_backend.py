@@ -180,6 +180,9 @@ class RayBackend:
             self.close()
             raise
         self.brain = self.infos[0]["brain"]
+        # The chunk shape comes from the evaluating devices, not the driver's: every worker
+        # compiles the one shape (_checked makes them agree).
+        self.chunk_size = int(self.infos[0]["chunk_size"])
 
     # -- start-up -------------------------------------------------------------------------
 
@@ -274,6 +277,13 @@ class RayBackend:
             )
         from hcce.brain.build_class import differences
 
+        chunks = sorted({info["chunk_size"] for info in infos})
+        if len(chunks) > 1:
+            raise BackendError(
+                f"the workers' devices size evaluation chunks differently "
+                f"({', '.join(map(str, chunks))} assemblies): one "
+                "chunk shape is compiled for all of them; give every worker the same device"
+            )
         for info in infos[1:]:  # one build class, or a chunk's numbers depend on its worker
             diff = differences(infos[0]["build"], info["build"])
             if diff:

@@ -116,6 +116,7 @@ class EvaluatorWorker:
             from hcce.brain.build_class import build_class
 
             out["build"] = build_class(self.brain)
+            out["chunk_size"] = self.evaluator.chunk_size()  # from the worker's own device
         return out
 
     def evaluate(
