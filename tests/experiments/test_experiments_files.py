@@ -114,6 +114,35 @@ def test_each_genome_is_decoded_once_and_repeated_bit_for_bit() -> None:
         assert np.array_equal(np.asarray(a), np.asarray(b)) and np.asarray(a).shape[0] == 15
 
 
+def test_the_lifetime_plan_rows_are_assembly_by_lifetime() -> None:
+    """plan_lifetimes: row r·K + i is assembly i in lifetime r (its schedule, its key index),
+    the lesioned agent silenced in every row; a schedule of the wrong shape is refused."""
+    import jax
+    import numpy as np
+
+    from hcce.experiments.evaluator import plan_lifetimes, tiled_params
+
+    exp = experiment_from_text(STAGE_1, "s1.toml")
+    rng = np.random.default_rng(2)
+    batch = {n: rng.random((4, d)) for n, d in exp.model.genome_lengths().items()}
+    n_pairs = exp.world.n_pairs
+    schedules = np.array([[0] * n_pairs, [1] * n_pairs, [2] * n_pairs])
+    keys = jax.random.split(jax.random.key(0), 3)
+    agent = exp.model.agents[0].name
+    params, out_keys, schedule, mask = plan_lifetimes(exp, batch, keys, schedules, (agent,))
+    assert out_keys is keys
+    expected = np.array([schedules[r] for r in range(3) for _ in range(4)])
+    np.testing.assert_array_equal(np.asarray(schedule), expected)
+    assert np.asarray(mask).shape == (12, len(exp.model.agents))
+    assert np.asarray(mask)[:, 0].all() and not np.asarray(mask)[:, 1:].any()
+    for a, b in zip(
+        jax.tree.leaves(params), jax.tree.leaves(tiled_params(exp.model, batch, 3)), strict=True
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="schedules"):
+        plan_lifetimes(exp, batch, keys, schedules[:2])
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [

@@ -39,35 +39,28 @@ class Row:
 
 def _setup(batch: int, quick: bool):
     from hcce.bench.network import random_genomes
-    from hcce.experiments.evaluator import make_reducer, measure_config
+    from hcce.experiments.evaluator import make_reducer, measure_config, plan_lifetimes
     from hcce.experiments.runner import resolve_experiment
-    from hcce.neural.params import build_params
     from hcce.world.config import WorldConfig
     from hcce.world.protocol import strategy_schedule
 
     exp = resolve_experiment("redesign")
     world = WorldConfig(trials=1, pair_steps=50) if quick else exp.world
     exp = dataclasses.replace(exp, world=world)
-    params = build_params(exp.model, random_genomes(exp.model, batch))
-    schedule = np.broadcast_to(strategy_schedule("os", world), (batch, world.n_pairs))
-    lesion = np.zeros((batch, len(exp.model.agents)), np.float32)
-    return (
-        exp,
-        params,
-        jnp.asarray(schedule),
-        jnp.asarray(lesion),
-        make_reducer(exp),
-        measure_config(exp),
+    keys = jax.random.key(0)[None]  # common random numbers: one lifetime key for the batch
+    schedules = strategy_schedule("os", world)[None]
+    params, keys, schedule, lesion = plan_lifetimes(
+        exp, random_genomes(exp.model, batch), keys, schedules
     )
+    return exp, params, keys, schedule, lesion, make_reducer(exp), measure_config(exp)
 
 
 def time_rollout(path: str, batch: int, quick: bool, devices: int | None = None) -> Row:
     """One closed-loop configuration; ``devices`` None: all host devices (as evaluations)."""
     from hcce.brain.rollout import RolloutConfig, run_lifetimes, split_devices
 
-    exp, params, schedule, lesion, reducer, mcfg = _setup(batch, quick)
+    exp, params, keys, schedule, lesion, reducer, mcfg = _setup(batch, quick)
     config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
-    keys = jax.random.key(0)[None]  # common random numbers: one key for the batch
     n = split_devices(batch, 1, devices)
     run = lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer, devices=n)  # noqa: E731
     start = time.perf_counter()

@@ -69,6 +69,35 @@ def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):
     return jax.tree.map(lambda x: np.tile(np.asarray(x), (reps,) + (1,) * (np.ndim(x) - 1)), params)
 
 
+def plan_lifetimes(
+    exp: Experiment,
+    genomes: Mapping[str, np.ndarray],
+    keys: jax.Array,
+    schedules: np.ndarray,
+    lesion: Sequence[str] = (),
+):
+    """The rollout's arguments (:func:`~hcce.brain.rollout.run_lifetimes`) for K assemblies
+    that each live R lifetimes: the one planner of evaluation, replay, the criteria's controls
+    and the benchmarks. Row ``r·K + i`` is assembly i in lifetime r, with key ``keys[r]``
+    (shared by the K assemblies: common random numbers) and strategy schedule
+    ``schedules[r]`` (``[R, n_pairs]``); every genome is decoded once (:func:`tiled_params`);
+    the ``lesion`` agents are silenced in every row."""
+    k = next(iter(genomes.values())).shape[0]
+    reps = len(keys)
+    schedules = np.asarray(schedules, np.int32)
+    if schedules.shape != (reps, exp.world.n_pairs):
+        raise ValueError(
+            f"plan_lifetimes: schedules {schedules.shape} for {reps} lifetimes of "
+            f"{exp.world.n_pairs} pairs"
+        )
+    names = [a.name for a in exp.model.agents]
+    mask = np.zeros((reps * k, len(names)), np.float32)
+    for agent in lesion:
+        mask[:, names.index(agent)] = 1.0
+    params = tiled_params(exp.model, genomes, reps)
+    return params, keys, jnp.asarray(np.repeat(schedules, k, 0)), jnp.asarray(mask)
+
+
 @dataclass(frozen=True)
 class Evaluator:
     """A callable ``evaluate(batch, key) -> {task: {measure: [K]}}`` for one experiment."""
@@ -99,18 +128,9 @@ class Evaluator:
         """The rollout's arguments: every (task, lifetime) of the K assemblies on the batch."""
         exp = self.experiment
         tasks = list(exp.tasks)
-        k = next(iter(batch.values())).shape[0]
-        reps = len(tasks) * self.lifetimes
-        params = tiled_params(exp.model, batch, reps)
-        keys = lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1)  # one per group of k
-        schedule = np.repeat(
-            np.array([exp.tasks[t] for t in tasks], np.int32), self.lifetimes * k, 0
-        )
-        lesion = np.zeros((reps * k, len(exp.model.agents)), np.float32)
-        names = [a.name for a in exp.model.agents]
-        for agent in self.lesion:
-            lesion[:, names.index(agent)] = 1.0
-        return params, keys, jnp.asarray(schedule), jnp.asarray(lesion)
+        keys = lifetime_keys(key, len(tasks), self.lifetimes).reshape(-1)  # task, then lifetime
+        schedules = np.repeat([exp.tasks[t] for t in tasks], self.lifetimes, 0)
+        return plan_lifetimes(exp, batch, keys, schedules, self.lesion)
 
     def memory_bytes(self, k: int) -> int:
         """Device memory of one evaluation call on ``k`` assemblies (compiled, not run)."""

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from hcce import store
@@ -22,7 +21,7 @@ from hcce.brain.build_class import build_class
 from hcce.brain.measures import CATALOG
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.coevo.keys import replay_lifetime_keys
-from hcce.experiments.evaluator import make_reducer, measure_config, tiled_params
+from hcce.experiments.evaluator import make_reducer, measure_config, plan_lifetimes
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
 from hcce.world.protocol import strategy_schedule
 
@@ -131,27 +130,15 @@ def replay(
     """``lifetimes`` fresh lifetimes of the champion under ``task`` (``ss``, ``os``, ``any``,
     or one strategy per pair, e.g. a reversal), all in one batch."""
     exp = champion.experiment
-    world = exp.world
     schedule = check_replay(champion, task, lesion)
     names = [a.name for a in exp.model.agents]
-    k = lifetimes
     genomes = {n: np.asarray(g).reshape(1, -1) for n, g in champion.genomes.items()}
-    params = tiled_params(exp.model, genomes, k)
-    keys = replay_lifetime_keys(seed, k)
-    mask = np.zeros((k, len(names)), np.float32)
-    for agent in lesion:
-        mask[:, names.index(agent)] = 1.0
-    mcfg = measure_config(exp)
-    record = tuple(dict.fromkeys((*mcfg.agents, *names)))
-    config = RolloutConfig(world=world, backend=resolve_backend(backend), record=record)
+    keys = replay_lifetime_keys(seed, lifetimes)
+    schedules = np.broadcast_to(schedule, (lifetimes, exp.world.n_pairs))
+    record = tuple(dict.fromkeys((*measure_config(exp).agents, *names)))
+    config = RolloutConfig(world=exp.world, backend=resolve_backend(backend), record=record)
     reduced, rec = run_lifetimes(
-        params,
-        keys,
-        jnp.asarray(np.broadcast_to(schedule, (k, world.n_pairs))),
-        jnp.asarray(mask),
-        config,
-        make_reducer(exp),
-        trace,
+        *plan_lifetimes(exp, genomes, keys, schedules, lesion), config, make_reducer(exp), trace
     )
     reduced = jax.device_get(reduced)
     label = task if isinstance(task, str) else ">".join(task)
