@@ -425,7 +425,7 @@ def replay(
 
     from hcce.brain.measures import BY_NAME
     from hcce.experiments import replay as rp
-    from hcce.experiments.criteria import parse_task, success_rate, trial_success
+    from hcce.experiments.criteria import parse_task, replay_numbers
     from hcce.viz.criteria import trial_table
 
     _writable(trace, "--trace")
@@ -442,16 +442,15 @@ def replay(
               "compiles: up to a minute)")  # fmt: skip
     result = rp.replay(champ, schedule, lifetimes, seed, tuple(lesion), brain, trace=True)
     label = result.task if isinstance(schedule, str) else task  # os:6,ss:6, not os>os>...
-    success = trial_success(result.trial_correct)
-    later = success_rate(result.trial_correct, from_trial=3)
+    computed = replay_numbers(result)
     numbers = {
         "champion": champ.source,
         "task": label,
         "lesion": list(lesion),
         "lifetimes": lifetimes,
-        "trial_success": success,
-        "all_trials_from_third": later,
-        "measures": {m: float(v.mean()) for m, v in result.measures.items()},
+        "trial_success": computed["trial_success"],
+        "all_trials_from_third": computed["all_trials_from_third"],
+        "measures": computed["measures"],
         "build": result.build,
         "champion_build": rp.champion_build(champ),
     }
@@ -465,7 +464,7 @@ def replay(
         print(json.dumps(numbers))
         return
     table = Table(title=f"{champ.source}: {label.upper()} rewards, {lifetimes} lifetimes")
-    header, rows = trial_table(result.trial_correct, success)
+    header, rows = trial_table(result.trial_correct, numbers["trial_success"])
     table.add_column(header[0])
     for head in header[1:]:
         table.add_column(head, justify="center")
@@ -547,7 +546,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
     """Stage 0 at full scale (it learns), stages 1 and 2 at demo size, each seeding the next,
     then the shipped stage-2 champion on fresh lifetimes and the report of the stage-0 run."""
     from hcce.experiments import demo as demos
-    from hcce.experiments.criteria import lifetime_success, trial_success
+    from hcce.experiments.criteria import replay_numbers
     from hcce.progress import EpochProgress
     from hcce.viz.report import write_report
     from hcce.viz.trials import trial_figure
@@ -575,11 +574,12 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
     figures = []
     shipped = demos.shipped_champion()
     for task, result in demos.shipped_replays(shipped).items():
-        per_trial = "  ".join(f"{p:.0%}" for p in trial_success(result.trial_correct))
-        later = lifetime_success(result.trial_correct, from_trial=3)
-        console.print(f"  {task.upper()} rewards: trial 1..{len(result.trial_correct[0])} correct "
+        got = replay_numbers(result)
+        per_trial = "  ".join(f"{p:.0%}" for p in got["trial_success"])
+        later = f"{got['lifetimes_from_third']}/{got['lifetimes']}"
+        console.print(f"  {task.upper()} rewards: trial 1..{len(got['trial_success'])} correct "
                       f"in {per_trial} of lifetimes; every trial from the third on correct in "
-                      f"{int(later.sum())}/{len(later)}", highlight=False)  # fmt: skip
+                      f"{later}", highlight=False)  # fmt: skip
         path = out / f"{demos.SHIPPED}-{task}.png"
         trial_figure(result, shipped.experiment.world).savefig(path, dpi=110)
         figures.append(path)

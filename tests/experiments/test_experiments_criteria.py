@@ -107,6 +107,19 @@ def test_success_pairs_and_consistency_by_hand() -> None:
     assert cr.binomial_tail(600, 1000) == pytest.approx(1.36e-10, rel=0.05)  # no overflow
 
 
+def test_replay_numbers_by_hand() -> None:
+    """The numbers every view of a replay shows, on 4 lifetimes of 4 trials."""
+    tc = np.array([[0, 1, 1, 1], [1, 1, 1, 1], [0, 0, 1, 1], [1, 1, 0, 1]], bool)
+    res = rp.Replay("os", tc, {"E_wm": np.array([0.1, 0.2, 0.3, 0.4])}, {}, None, {"b": 1})
+    got = cr.replay_numbers(res)
+    assert got["trial_success"] == [0.5, 0.75, 0.75, 1.0]
+    assert got["lifetimes_from_third"] == 3 and got["all_trials_from_third"] == 0.75
+    assert got["lifetimes"] == 4 and got["task"] == "os" and got["build"] == {"b": 1}
+    assert got["measures"] == {"E_wm": pytest.approx(0.25)}
+    short = cr.replay_numbers(rp.Replay("ss", tc[:, :2], {}, {}, None, {}))
+    assert short["all_trials_from_third"] is None and short["lifetimes_from_third"] is None
+
+
 def test_wm_comparison_and_checks_by_hand() -> None:
     random = np.arange(21) / 100  # q95 at position 0.95 * 20 = 19: 0.19
     wm = cr.wm_comparison(np.array([0.1, 0.3]), random)

@@ -83,6 +83,23 @@ def success_rate(trial_correct: np.ndarray, from_trial: int = 3) -> float | None
     return None if ok is None else float(ok.mean())
 
 
+def replay_numbers(result) -> dict:
+    """What every view of a replay shows (``hcce replay`` and its ``--json``, the demo, the
+    report), computed once from a :class:`~hcce.experiments.replay.Replay`: per-trial success,
+    the lifetimes correct in every trial from the third on (count, rate; None under three
+    trials), the measures' means over lifetimes and the build class it ran on."""
+    later = lifetime_success(result.trial_correct, from_trial=3)
+    return {
+        "task": result.task,
+        "lifetimes": int(np.asarray(result.trial_correct).shape[0]),
+        "trial_success": trial_success(result.trial_correct),
+        "all_trials_from_third": None if later is None else float(later.mean()),
+        "lifetimes_from_third": None if later is None else int(later.sum()),
+        "measures": {m: float(np.mean(v)) for m, v in result.measures.items()},
+        "build": result.build,
+    }
+
+
 def pairs_correct(pair_rewarded: np.ndarray) -> float:
     """The fraction of all pairs of all lifetimes that ended in the correct arm."""
     return float(np.asarray(pair_rewarded, bool).mean())

@@ -266,7 +266,7 @@ def _agent_kinds(exp: Any) -> list[tuple[str, str]]:
 def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, str]:
     """(activation section, trial section) from one replay per task."""
     from hcce.experiments import replay as rp
-    from hcce.experiments.criteria import success_rate, trial_success
+    from hcce.experiments.criteria import replay_numbers
     from hcce.viz.activity import KINDS, heatmap_figure, state_patterns
     from hcce.viz.criteria import trial_table
     from hcce.viz.trials import trial_figure
@@ -284,17 +284,17 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
             acts.append(
                 h.figure(heatmap_figure(pats, grid, title), f"activation of {agent}, {task}")
             )
-        correct = np.asarray(res.trial_correct, bool)
+        got = replay_numbers(res)
         trials.append(f"<h3>{task.upper()} rewards</h3>")
         trials.append(f"<p>Replayed on: {h.esc(describe_build(res.build))}.</p>")
         trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
-        header, rows = trial_table(correct, trial_success(correct))
+        header, rows = trial_table(res.trial_correct, got["trial_success"])
         trials.append(h.table(header, rows))
-        frac = success_rate(correct, from_trial=3)
+        frac = got["all_trials_from_third"]
         if frac is not None:
             trials.append(f"<p>Correct in every trial from the third on: {frac:.0%} of "
                           f"{lifetimes} lifetimes.</p>")  # fmt: skip
-        means = {m: float(v.mean()) for m, v in res.measures.items()}
+        means = got["measures"]
         trials.append(h.table(("measure", "mean over lifetimes"), sorted(means.items())))
     return "".join(acts), "".join(trials)
 
