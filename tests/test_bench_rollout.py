@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from experiment_cases import STAGE_1, write
 from hcce.cli import app
-from hcce.experiments.runner import run_experiment
+from hcce.experiments.runner import resolve_experiment, run_experiment
 from hcce.neural.native import available
 from hcce.neural.native.build import vector_width
 
@@ -36,6 +36,19 @@ def test_bench_quick_json() -> None:
     # the paper's protocol is one lifetime per task; the shipped redesign evaluates more
     ratio = out["projected_run_minutes_shipped"] / out["projected_run_minutes"]
     assert abs(ratio - out["shipped_lifetimes"]) < 1e-9
+    shares = out["step_shares"]
+    assert set(shares) == {"kernel", "world", "measures", "rest", "step_us"}
+    parts = [shares[p] for p in ("kernel", "world", "measures")]
+    assert all(0.0 <= p <= 1.0 for p in parts) and shares["step_us"] > 0
+    assert sum(parts) + shares["rest"] == pytest.approx(1.0)
+    # the shipped stage 2 by hand: its lifetimes x steps per evaluation, at the stated count
+    assert out["shipped_stage2_experiment"] == "redesign-pm-t12"
+    exp = resolve_experiment("redesign-pm-t12")
+    steps = len(exp.tasks) * exp.evaluation.lifetimes * exp.world.lifetime_steps
+    per_epoch = out["shipped_stage2_evaluations_per_epoch"] * steps
+    assert out["shipped_stage2_assembly_steps_per_epoch"] == per_epoch
+    minutes = per_epoch / out["assembly_steps_per_s"] * 70 / 60
+    assert out["projected_run_minutes_shipped_stage2"] == pytest.approx(minutes, rel=1e-12)
 
 
 def test_bench_epoch_of_a_run(tmp_path) -> None:

@@ -181,3 +181,36 @@ def test_device_memory_budget_reads_an_accelerator_and_not_a_cpu() -> None:
     assert device_memory_budget(0.5, gpu) == 40_000_000_000
     bare = SimpleNamespace(platform="gpu", memory_stats=lambda: None)
     assert device_memory_budget(0.5, bare) is None
+
+
+def test_each_ablation_leaves_out_its_part_alone() -> None:
+    """``hcce bench``'s step shares time loops with one part left out: "measures" leaves the
+    reducer at its start, "brain" the network at its first state while the robots still move
+    (constant wheel speeds), "world" the robots where they started while the brain runs. The
+    ablated loop returns its final carry (env, brain, obs), so nothing is dead code; scans of
+    sub-batches (``lax.map``) return it too."""
+    params = build_params(SPEC, genomes(5))
+    keys, schedule, lesion = inputs()
+    count = Reducer(
+        init=lambda: jnp.zeros(()),
+        update=lambda acc, info, acts: acc + 1.0,
+        finalize=lambda acc: {"steps": acc},
+    )
+    base = RolloutConfig(world=WORLD, backend="jax", record=("A",), sub_batch=3)
+
+    def run(*skip):
+        return lifetimes_jit(params, keys, schedule, lesion, replace(base, ablate=skip), count)
+
+    leaves = lambda tree: [np.asarray(x) for x in jax.tree.leaves(tree)]  # noqa: E731
+    _, (env_0, brain_0, _) = run("brain", "world")  # nothing moves: the start
+    reduced, (env, _, _) = run("measures")
+    assert np.all(np.asarray(reduced["steps"]) == 0)
+    assert np.abs(np.asarray(env.pos) - np.asarray(env_0.pos)).max() > 1e-3  # robots moved
+    _, (env_w, brain_w, _) = run("world")
+    np.testing.assert_array_equal(np.asarray(env_w.pos), np.asarray(env_0.pos))
+    changed = zip(leaves(brain_w), leaves(brain_0), strict=True)
+    assert any(not np.array_equal(a, b) for a, b in changed)  # the brain still ran
+    reduced, (_, brain_b, _) = run("brain")
+    assert np.all(np.asarray(reduced["steps"]) == WORLD.lifetime_steps)
+    for a, b in zip(leaves(brain_b), leaves(brain_0), strict=True):
+        np.testing.assert_array_equal(a, b)  # the brain never stepped

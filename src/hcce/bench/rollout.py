@@ -101,6 +101,58 @@ def reference_rate(quick: bool) -> float:
     return time_reference(stage2_spec(), 0.2 if quick else 2.0)
 
 
+# Where a step's time goes: each part's share is what the step loses when that part alone is
+# left out (RolloutConfig.ablate); the rest (scan, read-out, carries, the parts' overlap) is
+# what remains.
+ABLATIONS = {"kernel": ("brain",), "world": ("world",), "measures": ("measures",)}
+
+
+def step_shares(path: str, batch: int, quick: bool) -> dict[str, float]:
+    """Shares of a closed-loop step (same batch, devices and kernel threads as the rollout
+    rows) spent in the brain step (the kernel), the world, the measures and the rest."""
+    from hcce.brain.rollout import RolloutConfig, run_lifetimes
+
+    exp, params, keys, schedule, lesion, reducer, mcfg = _setup(batch, quick)
+    base = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
+
+    def seconds(config: RolloutConfig) -> float:
+        run = lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer)  # noqa: E731
+        return best_time(run, repeats=1 if quick else 3, warmup=True)
+
+    full = seconds(base)
+    shares = {
+        part: max(0.0, (full - seconds(dataclasses.replace(base, ablate=skip))) / full)
+        for part, skip in ABLATIONS.items()
+    }
+    shares["rest"] = 1.0 - sum(shares.values())
+    return {**shares, "step_us": full / (batch * exp.world.lifetime_steps) * 1e6}
+
+
+# The shipped stage 2 and the evaluations one of its epochs makes once coverage fills (a real
+# run: studies/paper-chain's seed-1 redesign-pm-t12, epochs 8-29 of 2026-12-19 at 051626a:
+# 1,842-1,973 evaluations, median 1,878); the budget's bound is far above (3,300).
+SHIPPED_STAGE_2 = "redesign-pm-t12"
+SHIPPED_STAGE_2_EVALUATIONS = 1900
+
+
+def shipped_stage2_projection(rate: float, epochs: int = 70) -> dict:
+    """The shipped stage 2 (:data:`SHIPPED_STAGE_2`, its own T and lifetimes per task) at
+    :data:`SHIPPED_STAGE_2_EVALUATIONS` evaluations an epoch and the measured rollout rate."""
+    from hcce.experiments.runner import resolve_experiment
+    from hcce.experiments.summary import epoch_budget
+
+    budget = epoch_budget(resolve_experiment(SHIPPED_STAGE_2))
+    per_eval = budget["lifetimes_per_evaluation"] * budget["steps_per_lifetime"]
+    seconds = SHIPPED_STAGE_2_EVALUATIONS * per_eval / rate
+    return {
+        "shipped_stage2_experiment": SHIPPED_STAGE_2,
+        "shipped_stage2_evaluations_per_epoch": SHIPPED_STAGE_2_EVALUATIONS,
+        "shipped_stage2_assembly_steps_per_epoch": SHIPPED_STAGE_2_EVALUATIONS * per_eval,
+        "shipped_stage2_epoch_seconds": seconds,
+        "projected_run_minutes_shipped_stage2": seconds * epochs / 60,
+    }
+
+
 def epoch_projection(rate: float, quick: bool) -> dict[str, float]:
     """A paper-scale ``redesign`` epoch, from its budget and the measured rollout rate: the
     paper's protocol (one lifetime per task), and the shipped config's (``lifetimes``)."""
@@ -140,6 +192,7 @@ def measure(quick: bool) -> dict:
     ceiling = streaming_ceiling(synapses, 8 if quick else 64)
     ref = reference_rate(quick)
     projection = epoch_projection(best.steps_per_s, quick)
+    shares = step_shares(fastest, best.batch, quick)
     sups = best.steps_per_s * synapses
     return {
         "rows": [r.__dict__ for r in rows],
@@ -160,6 +213,11 @@ def measure(quick: bool) -> dict:
         # the shipped redesign evaluates `lifetimes` lifetimes per task (docs/reproduction.md)
         "shipped_lifetimes": projection["shipped_lifetimes"],
         "projected_run_minutes_shipped": projection["epoch_seconds_shipped"] * 70 / 60,
+        # the shipped stage 2 itself, at a real run's evaluations per epoch (random genomes'
+        # rate: an evolution's batch, which shares structure, runs faster: bench epoch)
+        **shipped_stage2_projection(best.steps_per_s),
+        # share of a step (at the best batch) in the kernel, the world, the measures, the rest
+        "step_shares": shares,
         "compile_seconds": best.compile_s,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "quick": quick,
@@ -188,8 +246,21 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
     for key in ("assembly_steps_per_s", "synapse_updates_per_s", "baseline_ratio",
                 "reference_ratio", "matmul_gflops", "peak_fraction", "streaming_fraction",
                 "epoch_seconds", "projected_run_minutes", "projected_run_minutes_no_coverage",
-                "projected_run_minutes_shipped", "compile_seconds", "peak_memory_mb"):  # fmt: skip
+                "projected_run_minutes_shipped", "shipped_stage2_epoch_seconds",
+                "projected_run_minutes_shipped_stage2", "compile_seconds",
+                "peak_memory_mb"):  # fmt: skip
         console.print(f"  {key}: {out[key]:.4g}")
+    sh = out["step_shares"]
+    console.print(
+        f"  where a step goes (B = {out['best_batch']}, {sh['step_us']:.2f} us an "
+        f"assembly-step): kernel {sh['kernel']:.0%}, world {sh['world']:.0%}, measures "
+        f"{sh['measures']:.0%}, the rest {sh['rest']:.0%}",
+        highlight=False,
+    )
+    console.print(
+        f"  (shipped stage 2: {out['shipped_stage2_experiment']} at "
+        f"{out['shipped_stage2_evaluations_per_epoch']:,} evaluations an epoch)"
+    )
     console.print(
         "  (random genomes share no structure: the epoch projections use their rate; "
         "`hcce bench epoch --run RUN` times an actual epoch)"

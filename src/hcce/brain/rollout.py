@@ -77,6 +77,11 @@ class RolloutConfig:
     # Assemblies per scan (per device): None = NATIVE_SUB_BATCH on the native kernel with one
     # thread, else the whole batch; 0 = the whole batch. See :func:`sub_batch_size`.
     sub_batch: int | None = None
+    # Benchmarks only (`hcce bench` times a step with parts left out to show where the time
+    # goes): "brain" (the network keeps its first state), "world" (the robots stand still,
+    # every step sees the first step's events), "measures" (no reducer update). Results are
+    # then meaningless; the record returned is the final carry, so nothing is dead code.
+    ablate: tuple[str, ...] = ()
 
 
 # On a CPU a step's working set (the kernel's packed slots, about 40 KB an assembly for the
@@ -141,12 +146,11 @@ def lifetimes(
 
     def one(args):
         p, k, sched, les = args
-        return _lifetimes(p, k, sched, les, config, reducer, False)[0]
+        reduced, carry = _lifetimes(p, k, sched, les, config, reducer, False)
+        return (reduced, carry) if config.ablate else (reduced, None)
 
-    reduced = jax.lax.map(
-        one, (jax.tree.map(split, params), sub_keys, split(schedule), split(lesion))
-    )
-    return jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), reduced), None
+    out = jax.lax.map(one, (jax.tree.map(split, params), sub_keys, split(schedule), split(lesion)))
+    return jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), out)
 
 
 def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
@@ -178,18 +182,30 @@ def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
         out = jax.vmap(one_group)(noise_t, split(env), split(action), grouped)
         return merge(out)
 
+    skip = set(config.ablate)
+    if "world" in skip:  # every step sees the events of a first step taken standing still
+        still = jnp.zeros((batch, 2), jnp.float32)
+        _, _, _, _, info_0 = world_step(env, still, noise[0])
+
     def body(carry, noise_t):
         env, brain, acc, obs = carry
-        brain = ops.step(prepared, brain, obs, lesion)
+        if "brain" not in skip:
+            brain = ops.step(prepared, brain, obs, lesion)
         action, acts = read_out(ops, prepared, brain, lesion, config.record)
-        obs, env, _, _, info = world_step(env, action, noise_t)
-        if reducer:
+        if "world" in skip:
+            info = info_0
+            obs = obs + 0 * action.sum()  # keep the read-out on the step's path
+        else:
+            obs, env, _, _, info = world_step(env, action, noise_t)
+        if reducer and "measures" not in skip:
             acc = jax.vmap(reducer.update)(acc, info, acts)
         out = ({f: info[f] for f in TRACE_FIELDS}, acts) if trace else None
         return (env, brain, acc, obs), out
 
     (env, brain, acc, obs), record = jax.lax.scan(body, (env, brain, acc, obs), noise)
     reduced = jax.vmap(reducer.finalize)(acc) if reducer else None
+    if skip:
+        record = (env, brain, obs)  # an ablated loop's work, kept from dead-code elimination
     return reduced, record
 
 
@@ -229,7 +245,8 @@ def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bo
         run,
         mesh=mesh,
         in_specs=(batch, batch if split_keys else P(), batch, batch),
-        out_specs=(batch, P(None, "d")),  # the trace is [steps, B, ...]
+        # the trace is [steps, B, ...]; an ablated loop's final carry [B, ...]
+        out_specs=(batch, batch if config.ablate else P(None, "d")),
         check_vma=False,
     )
     return jax.jit(fn)
