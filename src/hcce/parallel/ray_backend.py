@@ -393,6 +393,7 @@ class RayBackend:
             "address": self.address,
             "workers": self.workers,
             "cpus_per_worker": self.cpus,
+            "chunk_size": self.chunk_size,
             "nodes": sorted({info["node"] for info in self.infos}),
             "ray": self._ray.__version__,
             "build": self.infos[0]["build"],
