@@ -548,7 +548,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
     from hcce.experiments import demo as demos
     from hcce.experiments.criteria import replay_numbers
     from hcce.progress import EpochProgress
-    from hcce.viz.report import write_report
+    from hcce.viz.report import Shown, write_report
     from hcce.viz.trials import trial_figure
 
     _writable(out, "--out", directory=True)
@@ -573,7 +573,8 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
                   f"per strategy, T = {demos.SHIPPED_TRIALS}:")  # fmt: skip
     figures = []
     shipped = demos.shipped_champion()
-    for task, result in demos.shipped_replays(shipped).items():
+    replays = demos.shipped_replays(shipped)
+    for task, result in replays.items():
         got = replay_numbers(result)
         per_trial = "  ".join(f"{p:.0%}" for p in got["trial_success"])
         later = f"{got['lifetimes_from_third']}/{got['lifetimes']}"
@@ -585,8 +586,13 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="folder for the three 
         figures.append(path)
     console.print(f"runs in {out}: {', '.join(champions)}")
     console.print(f"figures: {', '.join(map(str, figures))}")
-    console.print(f"writing the report of {motor_dir} (replays its champion)")
-    report_path = write_report(motor_dir)
+    console.print(f"writing the report of {motor_dir} (replays its champion; the shipped "
+                  "champion's replays above go in as they are)")  # fmt: skip
+    about = (f"The shipped stage-2 champion {demos.SHIPPED} ({shipped.source}), the same "
+             f"{demos.LIFETIMES} fresh lifetimes per strategy as printed by hcce demo, "
+             f"T = {demos.SHIPPED_TRIALS}.")  # fmt: skip
+    shown = Shown(about, shipped.experiment.world, replays)
+    report_path = write_report(motor_dir, shown=shown)
     console.print(f"report: {report_path}")
 
 

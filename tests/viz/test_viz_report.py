@@ -194,6 +194,16 @@ def test_demo_shows_the_rise_the_shipped_champion_and_the_report(
 
     monkeypatch.setattr(demo_module, "demo", stand_in)
     monkeypatch.setattr(demo_module, "LIFETIMES", 2)
+    import hcce.experiments.replay as replay_module
+
+    replayed: list[str] = []
+    real_replay = replay_module.replay
+
+    def counted(champion, *args, **kwargs):
+        replayed.append(champion.source)
+        return real_replay(champion, *args, **kwargs)
+
+    monkeypatch.setattr(replay_module, "replay", counted)
     result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
@@ -207,7 +217,13 @@ def test_demo_shows_the_rise_the_shipped_champion_and_the_report(
     for task in ("os", "ss"):
         assert (tmp_path / "out" / f"redesign-pm-t12-{task}.png").stat().st_size > 10_000
     assert f"report:{motor / 'report.html'}" in "".join(result.output.split())
-    assert 'data-species="H"' in (motor / "report.html").read_text()
+    page = (motor / "report.html").read_text()
+    assert 'data-species="H"' in page
+    # the demo's replays of the shipped champion go into the report as they are: the shipped
+    # champion is replayed once per strategy (by the demo), the run's champion by the report
+    shown = page[page.index('<section id="shown">') :]
+    assert "redesign-pm-t12" in shown and shown.count("Fig. 5-6 layout") == 2
+    assert replayed.count("shipped:redesign-pm-t12") == 2 and len(replayed) == 4
 
 
 def test_cli_report_writes_the_evolution_figures(runs: Path, tmp_path: Path, monkeypatch) -> None:

@@ -13,7 +13,8 @@ becomes a note saying what is missing; the rest is still shown. matplotlib is im
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -266,10 +267,7 @@ def _agent_kinds(exp: Any) -> list[tuple[str, str]]:
 def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, str]:
     """(activation section, trial section) from one replay per task."""
     from hcce.experiments import replay as rp
-    from hcce.experiments.criteria import replay_numbers
     from hcce.viz.activity import KINDS, heatmap_figure, state_patterns
-    from hcce.viz.criteria import trial_table
-    from hcce.viz.trials import trial_figure
 
     champ = r.champion
     world = champ.experiment.world
@@ -284,19 +282,38 @@ def _behaviour(r: _Run, lifetimes: int, seed: int, backend: str) -> tuple[str, s
             acts.append(
                 h.figure(heatmap_figure(pats, grid, title), f"activation of {agent}, {task}")
             )
-        got = replay_numbers(res)
-        trials.append(f"<h3>{task.upper()} rewards</h3>")
-        trials.append(f"<p>Replayed on: {h.esc(describe_build(res.build))}.</p>")
-        trials.append(h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {task}"))
-        header, rows = trial_table(res.trial_correct, got["trial_success"])
-        trials.append(h.table(header, rows))
-        frac = got["all_trials_from_third"]
-        if frac is not None:
-            trials.append(f"<p>Correct in every trial from the third on: {frac:.0%} of "
-                          f"{lifetimes} lifetimes.</p>")  # fmt: skip
-        means = got["measures"]
-        trials.append(h.table(("measure", "mean over lifetimes"), sorted(means.items())))
+        trials.append(_trials_html(res, world))
     return "".join(acts), "".join(trials)
+
+
+def _trials_html(res: Any, world: Any) -> str:
+    """One replay (a task's fresh lifetimes) as the trial section shows it: the paper's
+    Figs. 5-6 layout, the per-trial table, success from the third trial on, the measures."""
+    from hcce.experiments.criteria import replay_numbers
+    from hcce.viz.criteria import trial_table
+    from hcce.viz.trials import trial_figure
+
+    got = replay_numbers(res)
+    out = [f"<h3>{res.task.upper()} rewards</h3>",
+           f"<p>Replayed on: {h.esc(describe_build(res.build))}.</p>",
+           h.figure(trial_figure(res, world), f"Fig. 5-6 layout, {res.task}")]  # fmt: skip
+    header, rows = trial_table(res.trial_correct, got["trial_success"])
+    out.append(h.table(header, rows))
+    later, n = got["all_trials_from_third"], got["lifetimes"]
+    if later is not None:
+        out.append(
+            f"<p>Correct in every trial from the third on: {later:.0%} of {n} lifetimes.</p>"
+        )
+    out.append(h.table(("measure", "mean over lifetimes"), sorted(got["measures"].items())))
+    return "".join(out)
+
+
+def _replays_html(shown: Shown) -> str:
+    """Replays handed over by the caller (``hcce demo``'s of the shipped champion), rendered
+    as the trial section renders the run's own: nothing is replayed again."""
+    return f"<p>{h.esc(shown.about)}</p>" + "".join(
+        _trials_html(res, shown.world) for res in shown.replays.values()
+    )
 
 
 # The report's sections, in order: anchor -> (title, one sentence on what it shows and how
@@ -318,7 +335,19 @@ SECTIONS = {
     "trials": ("Trials (Figs. 5–6)", "The paper's Figs. 5-6: the champion's paths trial by "
                "trial on fresh lifetimes under each of its tasks' strategies, and how often "
                "each trial was correct."),
+    "shown": ("Also shown", "Replays its caller made of another champion (hcce demo: the "
+              "shipped stage-2 champion), drawn as the trials above."),
 }  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Shown:
+    """Replays a caller hands to the report (task -> :class:`~hcce.experiments.replay.Replay`
+    with its trace), of a champion of ``world``, with one sentence on what they are."""
+
+    about: str
+    world: Any
+    replays: Mapping[str, Any]
 
 
 def _section(anchor: str, build: Callable[[], str], notes: list[str]) -> str:
@@ -339,9 +368,11 @@ def build_report(
     seed: int = 0,
     backend: str = "auto",
     keep: dict | None = None,
+    shown: Shown | None = None,
 ) -> tuple[str, list[str]]:
     """The report's HTML text and the notes on what is missing; the evolution figures are
-    left in ``keep`` when given (:func:`_evolution`)."""
+    left in ``keep`` when given (:func:`_evolution`); ``shown``: replays of another champion
+    the caller already made, in a last section."""
     keep = {} if keep is None else keep
     import importlib.util
 
@@ -370,19 +401,23 @@ def build_report(
         acts = trials = missing
     sections.append(_section("activity", lambda: acts, notes))
     sections.append(_section("trials", lambda: trials, notes))
+    if shown is not None:
+        sections.append(_section("shown", lambda: _replays_html(shown), notes))
     if r.metrics is not None:
         r.metrics.close()
     name = r.info.get("name") or r.path.name
-    head = f"<h1>hcce report: {h.esc(name)}</h1>" + _contents()
+    head = f"<h1>hcce report: {h.esc(name)}</h1>" + _contents(shown is not None)
     if notes:
         head += "".join(h.note(n) for n in notes)
     return h.page(f"hcce report: {name}", head + "".join(sections)), notes
 
 
-def _contents() -> str:
+def _contents(shown: bool = False) -> str:
     """The table of contents: every section, by its anchor and title."""
     links = "".join(
-        f'<li><a href="#{a}">{h.esc(title)}</a></li>' for a, (title, _) in SECTIONS.items()
+        f'<li><a href="#{a}">{h.esc(title)}</a></li>'
+        for a, (title, _) in SECTIONS.items()
+        if shown or a != "shown"
     )
     return f'<nav class="contents"><ul>{links}</ul></nav>'
 
@@ -438,6 +473,7 @@ def write_report(
     on_note: Callable[[str], None] | None = None,
     figures_dir: str | Path | None = None,
     on_figure: Callable[[Path], None] | None = None,
+    shown: Shown | None = None,
 ) -> Path:
     """Write the report of ``run_dir`` (default ``RUN/report.html``); returns its path. With
     ``figures_dir``, the page's fitness and measure figures are saved there too
@@ -445,7 +481,9 @@ def write_report(
     out = Path(out_html) if out_html is not None else Path(run_dir) / "report.html"
     atomic.check_writable(out.parent)  # a read-only run directory: one line, before the work
     keep: dict = {}
-    text, notes = build_report(run_dir, lifetimes=lifetimes, seed=seed, backend=backend, keep=keep)
+    text, notes = build_report(
+        run_dir, lifetimes=lifetimes, seed=seed, backend=backend, keep=keep, shown=shown
+    )
     atomic.write_text(out, text)
     for n in notes:
         if on_note is not None:
