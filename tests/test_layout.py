@@ -20,7 +20,7 @@ FORBIDDEN = {
     "parallel": {"experiments", "store", "viz", "cli"},
 }
 # Optional heavy dependencies are imported lazily, never at module level (docs/model.md §2).
-LAZY = {"matplotlib", "ray", "gymnasium"}
+LAZY = {"matplotlib", "ray", "gymnasium", "brian2"}
 
 
 def _imports(path: Path) -> list[tuple[str, bool]]:

@@ -72,6 +72,7 @@ BENCHMARKS = {
     "coevo": "hcce.coevo.bench",
     "parallel": "hcce.bench.parallel",
     "epoch": "hcce.bench.epoch",
+    "peers": "hcce.bench.peers",  # Brian2 beside us: pip install 'hcce[bench]'
 }
 
 
@@ -202,19 +203,20 @@ def version() -> None:
 def bench(
     name: str = typer.Argument("rollout", help=f"which benchmark: {', '.join(BENCHMARKS)}"),
     quick: bool = typer.Option(False, help="tiny sizes, a smoke run"),
-    as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout, epoch)"),
+    as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout, epoch, peers)"),
     host_devices: int = typer.Option(2, min=1, help="XLA:CPU host devices to expose"),
     run: Path = typer.Option(None, "--run", help="epoch: the run whose next epoch to time"),
     chunks: int = typer.Option(4, min=1, help="epoch: how many of its chunks to time"),
 ) -> None:
     """Run a benchmark and print throughput ratios measured side by side (default: the
     closed-loop rollout of the stage-2 model, docs/model.md §9; ``epoch --run DIR``: a run's next
-    epoch, the native kernel's group path on and off)."""
+    epoch, the native kernel's group path on and off; ``peers``: the same plastic network in
+    Brian2, same trajectory checked)."""
     if name not in BENCHMARKS:
         known = ", ".join(BENCHMARKS)
         raise _fail(f"unknown benchmark {name!r}; choose one of: {known}")
-    if as_json and name not in ("rollout", "epoch"):
-        raise _fail("--json is only available for the rollout and epoch benchmarks")
+    if as_json and name not in ("rollout", "epoch", "peers"):
+        raise _fail("--json is only available for the rollout, epoch and peers benchmarks")
     if (name == "epoch") != (run is not None):
         raise _fail("--run RUN_DIR goes with the epoch benchmark, and it needs one")
     configure_host_devices(host_devices)
