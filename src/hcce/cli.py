@@ -311,7 +311,7 @@ def run(
     n = exp.epochs if epochs is None else epochs
     with EpochProgress(console, exp.name, n) as progress:
         champion = run_experiment(
-            experiment,
+            exp,  # resolved once, here
             out,
             seed=seed,
             epochs=epochs,
@@ -326,7 +326,6 @@ def run(
             command=" ".join(["hcce", *sys.argv[1:]]),
             allow_other_build=allow_other_build,
             notify=_note,
-            sets=sets,
         )
     console.print(f"run finished: {out} (champion {champion})")
 

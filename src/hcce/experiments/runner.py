@@ -230,7 +230,7 @@ def resume_build(
 
 
 def run_experiment(
-    name_or_path: str | Path,
+    name_or_path: str | Path | Experiment,
     out: str | Path,
     *,
     seed: int | None = None,
@@ -252,6 +252,8 @@ def run_experiment(
 ) -> Path:
     """Run (or resume) an experiment into ``out``; returns the champion file.
 
+    ``name_or_path``: an experiment file or shipped name (resolved here with ``sets``), or an
+    experiment already resolved (``sets`` then applied already, so none may be given).
     ``brain``: the brain step (auto, jax, native); ``evaluation``: where assemblies are
     evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``, ``workers`` and
     ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
@@ -261,7 +263,12 @@ def run_experiment(
     ``stop(state, engine, evaluate)``: asked before each epoch whether to stop early (a
     study's success check), then the champion is chosen as at the end; ``keep``: which
     checkpoints survive (default all)."""
-    exp = resolve_experiment(name_or_path, sets)
+    if isinstance(name_or_path, Experiment):
+        if sets:
+            raise ExperimentError("run_experiment: an experiment already resolved takes no sets")
+        exp = name_or_path
+    else:
+        exp = resolve_experiment(name_or_path, sets)
     out = Path(out)
     seed = exp.seed if seed is None else seed
     # a finished, busy or foreign output directory is refused before any work
