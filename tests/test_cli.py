@@ -29,6 +29,25 @@ def test_bad_option_value() -> None:
     assert "Traceback" not in result.output
 
 
+def test_host_devices_are_read_before_jax_starts() -> None:
+    """XLA takes its host device count once, at JAX's first import: the entry point reads
+    ``--host-devices`` from the command line before any command runs."""
+    import subprocess
+    import sys
+
+    from hcce.cli import host_devices_asked
+
+    assert host_devices_asked(["bench", "network", "--host-devices", "1"]) == 1
+    assert host_devices_asked(["bench", "--host-devices=3", "--quick"]) == 3
+    assert host_devices_asked(["run", "motor"]) == 2
+    assert host_devices_asked(["bench", "--host-devices", "0"]) == 2  # the option refuses it
+    code = ("import os, sys; sys.argv = ['hcce', 'bench', '--host-devices', '1']; "
+            "import hcce.cli as c; c.app = lambda: None; os.environ.pop('XLA_FLAGS', None); "
+            "c.main(); print(os.environ['XLA_FLAGS'])")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "--xla_force_host_platform_device_count=1" in out.stdout, out.stderr
+
+
 def test_error_text_in_brackets_prints_as_written(tmp_path) -> None:
     path = tmp_path / "bare.toml"
     path.write_text('format_version = 1\nname = "bare"\n[model]\nmotor = "SC"\n')

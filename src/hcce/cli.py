@@ -204,7 +204,9 @@ def bench(
     name: str = typer.Argument("rollout", help=f"which benchmark: {', '.join(BENCHMARKS)}"),
     quick: bool = typer.Option(False, help="tiny sizes, a smoke run"),
     as_json: bool = typer.Option(False, "--json", help="one JSON object (rollout, epoch, peers)"),
-    host_devices: int = typer.Option(2, min=1, help="XLA:CPU host devices to expose"),
+    host_devices: int = typer.Option(
+        2, min=1, help="XLA:CPU host devices to expose (set before JAX starts)"
+    ),
     run: Path = typer.Option(None, "--run", help="epoch: the run whose next epoch to time"),
     chunks: int = typer.Option(4, min=1, help="epoch: how many of its chunks to time"),
 ) -> None:
@@ -743,8 +745,23 @@ def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
                       f"(Wilson 95% {low:.0%}-{high:.0%})")  # fmt: skip
 
 
+def host_devices_asked(argv: list[str], default: int = 2) -> int:
+    """The ``--host-devices N`` of a command line (``hcce bench``), else ``default``: XLA reads
+    it once, when JAX is first imported, so :func:`main` sets it before any command runs. A
+    malformed value is left to the option's own check."""
+    for i, arg in enumerate(argv):
+        value = None
+        if arg == "--host-devices" and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif arg.startswith("--host-devices="):
+            value = arg.split("=", 1)[1]
+        if value is not None:
+            return int(value) if value.isdigit() and int(value) >= 1 else default
+    return default
+
+
 def main() -> None:
-    configure_host_devices(2)
+    configure_host_devices(host_devices_asked(sys.argv[1:]))
     configure_cli_compilation_cache()
     app()
 
