@@ -36,11 +36,7 @@ def test_bench_quick_json() -> None:
     # the paper's protocol is one lifetime per task; the shipped redesign evaluates more
     ratio = out["projected_run_minutes_shipped"] / out["projected_run_minutes"]
     assert abs(ratio - out["shipped_lifetimes"]) < 1e-9
-    shares = out["step_shares"]
-    assert set(shares) == {"kernel", "world", "measures", "rest", "step_us"}
-    parts = [shares[p] for p in ("kernel", "world", "measures")]
-    assert all(0.0 <= p <= 1.0 for p in parts) and shares["step_us"] > 0
-    assert sum(parts) + shares["rest"] == pytest.approx(1.0)
+    assert out["step_shares"] is None  # not measured in a quick run (each share compiles)
     # the shipped stage 2 by hand: its lifetimes x steps per evaluation, at the stated count
     assert out["shipped_stage2_experiment"] == "redesign-pm-t12"
     exp = resolve_experiment("redesign-pm-t12")
@@ -77,3 +73,22 @@ def test_bench_epoch_needs_a_run(tmp_path) -> None:
     result = CliRunner().invoke(app, ["bench", "epoch", "--run", str(tmp_path / "none")])
     assert result.exit_code != 0 and "Traceback" not in result.output
     assert len(result.output.strip().splitlines()) == 1, result.output
+
+
+def test_step_shares_sum_to_the_step(monkeypatch) -> None:
+    """The shares arithmetic on stand-in timings: a part's share is what the step loses
+    without it, the rest what remains (the ablations themselves: test_brain_rollout)."""
+    from hcce.bench import rollout
+
+    seconds = {(): 10.0, ("brain",): 4.0, ("world",): 9.0, ("measures",): 10.5}
+    monkeypatch.setattr(rollout, "best_time", lambda run, repeats, warmup: run())
+
+    import hcce.brain.rollout as br
+
+    monkeypatch.setattr(br, "run_lifetimes", lambda p, k, s, l, config, r: seconds[config.ablate])
+    shares = rollout.step_shares("jax", 8, quick=True)
+    assert shares["kernel"] == pytest.approx(0.6) and shares["world"] == pytest.approx(0.1)
+    assert shares["measures"] == 0.0  # a part that seems to cost less than nothing: 0
+    assert shares["rest"] == pytest.approx(0.3)
+    steps = 8 * rollout._setup(8, True)[0].world.lifetime_steps
+    assert shares["step_us"] == pytest.approx(10.0 / steps * 1e6)

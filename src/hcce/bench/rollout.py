@@ -192,7 +192,8 @@ def measure(quick: bool) -> dict:
     ceiling = streaming_ceiling(synapses, 8 if quick else 64)
     ref = reference_rate(quick)
     projection = epoch_projection(best.steps_per_s, quick)
-    shares = step_shares(fastest, best.batch, quick)
+    # each share compiles the model once more (~15 s): not in a quick smoke run
+    shares = None if quick else step_shares(fastest, best.batch, quick)
     sups = best.steps_per_s * synapses
     return {
         "rows": [r.__dict__ for r in rows],
@@ -251,12 +252,13 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
                 "peak_memory_mb"):  # fmt: skip
         console.print(f"  {key}: {out[key]:.4g}")
     sh = out["step_shares"]
-    console.print(
-        f"  where a step goes (B = {out['best_batch']}, {sh['step_us']:.2f} us an "
-        f"assembly-step): kernel {sh['kernel']:.0%}, world {sh['world']:.0%}, measures "
-        f"{sh['measures']:.0%}, the rest {sh['rest']:.0%}",
-        highlight=False,
-    )
+    if sh is not None:
+        console.print(
+            f"  where a step goes (B = {out['best_batch']}, {sh['step_us']:.2f} us an "
+            f"assembly-step): kernel {sh['kernel']:.0%}, world {sh['world']:.0%}, measures "
+            f"{sh['measures']:.0%}, the rest {sh['rest']:.0%}",
+            highlight=False,
+        )
     console.print(
         f"  (shipped stage 2: {out['shipped_stage2_experiment']} at "
         f"{out['shipped_stage2_evaluations_per_epoch']:,} evaluations an epoch)"
