@@ -55,3 +55,13 @@ def test_error_text_in_brackets_prints_as_written(tmp_path) -> None:
     assert result.exit_code == 2
     assert "needs an [agents.NAME] table" in result.output  # not swallowed as markup
     assert "Traceback" not in result.output
+
+
+def test_help_joins_each_commands_summary_into_one_paragraph() -> None:
+    """Docstrings wrap at the source's line length; the help text rewraps them to the terminal
+    (a summary broken where the source broke it reads as two half-lines)."""
+    result = runner.invoke(app, ["--help"], terminal_width=200, env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    assert "one line each, with where each comes from." in result.output
+    study = runner.invoke(app, ["study", "--help"], terminal_width=200, env={"COLUMNS": "200"})
+    assert "each stopped at its first met check and then tested" in study.output

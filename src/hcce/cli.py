@@ -59,6 +59,7 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",
     help="Hierarchical Cooperative CoEvolution of brain-inspired cognitive systems.",
 )
 console = Console()
