@@ -146,6 +146,15 @@ def test_an_ungated_stage_lets_the_chain_go_on_and_the_chain_fail(tmp_path) -> N
     assert rates["chain"]["met"] == 0  # whatever q2 did, the chain failed at q1
 
 
+def test_a_location_source_is_filled_in_per_seed(tmp_path) -> None:
+    """A study can build on another study's runs seed by seed: ``{seed}`` in a location."""
+    text = _study(tmp_path).text.replace('"stage:q1"', '"other/seed-{seed}/q1"')
+    stage = st.study_from_text(text, str(tmp_path / "tiny-study.toml")).stages[1]
+    assert st._stage_sources(tmp_path, 3, stage) == {"q1": "other/seed-3/q1"}
+    chained = _study(tmp_path).stages[1]
+    assert st._stage_sources(tmp_path, 3, chained) == {"q1": str(tmp_path / "seed-3" / "q1")}
+
+
 def test_bad_study_files_are_named(tmp_path) -> None:
     good = _study(tmp_path).text
     for old, new, match in (
@@ -155,6 +164,7 @@ def test_bad_study_files_are_named(tmp_path) -> None:
         ("[test]", "[test]\nfoo = 1", r"\[test\]"),
         ('name = "tiny"', 'nme = "tiny"', "tiny-study.toml:3: unknown study key 'nme'"),
         ("trials = 1", 'trials = 1\nstop = "no"', "stop must be true or false"),
+        ('"stage:q1"', '"runs/seed-{sed}/q1"', "the only placeholder a location takes is {seed}"),
     ):
         with pytest.raises(ExperimentError, match=match):
             st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))

@@ -14,7 +14,8 @@ A study file (TOML)::
     [[stage]]
     name = "wm-ss"
     experiment = "wm-ss"          # shipped name or file (extends and set = [...] apply)
-    sources = { motor = "shipped:motor" }   # or "stage:NAME": the same seed's earlier stage
+    sources = { motor = "shipped:motor" }   # or "stage:NAME": the same seed's earlier stage,
+                                  # or a location, {seed} filled in: other/seed-{seed}/wm-ss
     criterion = 1                 # 0 motor, 1 working memory, 2 learning from reward
     epochs = 80                   # the budget
     stop = true                   # false: spend the whole budget, no checks
@@ -125,6 +126,10 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 raise ExperimentError(f"{where_}: source {src!r} must be a location string")
             if loc.startswith("stage:") and loc[6:] not in earlier:
                 raise ExperimentError(f"{where_}: source {src!r}: no earlier stage {loc[6:]!r}")
+            if "{" in loc.replace("{seed}", "") or "}" in loc.replace("{seed}", ""):
+                raise ExperimentError(
+                    f"{where_}: source {src!r}: the only placeholder a location takes is {{seed}}"
+                )
         criterion = _int(entry.get("criterion", 1), "criterion", where_)
         if criterion > 2:
             raise ExperimentError(f"{where_}: criterion must be 0, 1 or 2, got {criterion}")
@@ -220,9 +225,14 @@ def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> di
 
 
 def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
+    """Where each source of a seed's stage is: its earlier stage's run, or the location with
+    ``{seed}`` filled in (a study building on another study's runs, seed by seed)."""
     out = {}
     for name, loc in stage.sources.items():
-        out[name] = str(study_dir / f"seed-{seed}" / loc[6:]) if loc.startswith("stage:") else loc
+        if loc.startswith("stage:"):
+            out[name] = str(study_dir / f"seed-{seed}" / loc[6:])
+        else:
+            out[name] = loc.replace("{seed}", str(seed))
     return out
 
 
