@@ -21,7 +21,7 @@ from hcce.cli import app
 from hcce.experiments import criteria as cr
 from hcce.experiments import replay as rp
 from hcce.experiments.spec import experiment_from_text
-from hcce.world.protocol import LEFT, NO_CHOICE, OS, RIGHT, SS, strategy_schedule
+from hcce.world.protocol import ANY, LEFT, NO_CHOICE, OS, RIGHT, SS, strategy_schedule
 
 L, R, N = LEFT, RIGHT, NO_CHOICE
 runner = CliRunner()
@@ -165,7 +165,7 @@ def simulate(schedule, lifetimes: int, rng, mode: str = "wsls"):
     for p in range(n):
         c = cue[:, p]
         a = c if mode == "fixed" else arm[rows, c]
-        r = a == np.where(schedule[p] == SS, c, 1 - c)
+        r = (schedule[p] == ANY) | (a == np.where(schedule[p] == SS, c, 1 - c))  # any: both arms
         choice[:, p], rewarded[:, p] = a, r
         again = 1 - a if mode == "wsls" else rng.integers(0, 2, k)
         arm[rows, c] = np.where(r, a, again)
@@ -237,7 +237,19 @@ def test_criteria_wiring_with_simulated_agents(monkeypatch) -> None:
     first = cr.criteria(one, "auto", lifetimes=40, seed=3)
     checks = {c["name"]: c for c in first["checks"]}
     assert first["stage"] == 1 and set(checks) == {"pairs_correct", "wm_above_random",
-                                                    "inborn_kept"}  # fmt: skip
+                                                    "drives_without_wm", "inborn_kept"}  # fmt: skip
+    # the simulated stage-1 agent answers SS whatever is silenced: every pair ends in an arm
+    assert checks["drives_without_wm"]["kind"] == "control"
+    assert checks["drives_without_wm"]["value"] == 1.0 and checks["drives_without_wm"]["passed"]
+    assert first["wm_silenced"]["lesion"] == [first["wm_silenced"]["agent"]]
+    assert first["wm_silenced"]["task"] == "any"
+    # a study asks for the criterion alone, or with the control it requires
+    plain = cr.success_checks(one, 1, 40, 3)
+    assert [c["name"] for c in plain] == ["pairs_correct", "wm_above_random"]
+    required = cr.success_checks(one, 1, 40, 3, require=("drives_without_wm",))
+    assert [c["name"] for c in required][-1] == "drives_without_wm"
+    with pytest.raises(ValueError, match="cannot require 'inborn_kept'"):
+        cr.success_checks(one, 1, 40, 3, require=("inborn_kept",))
     assert checks["pairs_correct"]["value"] == 1.0 and checks["pairs_correct"]["passed"]
     assert checks["wm_above_random"]["threshold"] == pytest.approx(0.19)  # 0.3 > q95
     assert checks["wm_above_random"]["passed"] is True

@@ -40,8 +40,8 @@ def _pass_from_epoch(monkeypatch, first: int, calls: list) -> None:
     """Checks pass from epoch ``first`` on (tests pass too); every call recorded."""
     real = st.success_checks
 
-    def fake(champion, stage, lifetimes, seed, backend="auto", thresholds=None):
-        real_checks = real(champion, stage, lifetimes, seed, backend)
+    def fake(champion, stage, lifetimes, seed, backend="auto", thresholds=None, require=()):
+        real_checks = real(champion, stage, lifetimes, seed, backend, require=require)
         epoch = (seed - st.CHECK_BASE) % 1000 if seed < st.TEST_BASE else None
         calls.append((stage, seed, epoch))
         ok = epoch is None or epoch >= first
@@ -151,6 +151,8 @@ def test_a_location_source_is_filled_in_per_seed(tmp_path) -> None:
     text = _study(tmp_path).text.replace('"stage:q1"', '"other/seed-{seed}/q1"')
     stage = st.study_from_text(text, str(tmp_path / "tiny-study.toml")).stages[1]
     assert st._stage_sources(tmp_path, 3, stage) == {"q1": "other/seed-3/q1"}
+    text = text.replace("criterion = 2", 'criterion = 1\nrequire = ["drives_without_wm"]')
+    assert st.study_from_text(text, "s.toml").stages[1].require == ("drives_without_wm",)
     chained = _study(tmp_path).stages[1]
     assert st._stage_sources(tmp_path, 3, chained) == {"q1": str(tmp_path / "seed-3" / "q1")}
 
@@ -165,6 +167,7 @@ def test_bad_study_files_are_named(tmp_path) -> None:
         ('name = "tiny"', 'nme = "tiny"', "tiny-study.toml:3: unknown study key 'nme'"),
         ("trials = 1", 'trials = 1\nstop = "no"', "stop must be true or false"),
         ('"stage:q1"', '"runs/seed-{sed}/q1"', "the only placeholder a location takes is {seed}"),
+        ("trials = 1", 'trials = 1\nrequire = ["drives_without_wm"]', "nothing for criterion 2"),
     ):
         with pytest.raises(ExperimentError, match=match):
             st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))

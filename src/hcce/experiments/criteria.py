@@ -44,13 +44,15 @@ OPS: dict[str, Callable[[float, float], bool]] = {
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Issue 7's thresholds and the ones we chose for the controls and the learning mode."""
+    """The stage criteria's thresholds (the paper's success criterion, ours for stage 1) and
+    the ones we chose for the controls and the learning mode."""
 
     pairs_correct: float = 0.95  # stage 1: fraction of pairs correct, inborn strategy
     wm_quantile: float = 0.95  # stage 1: champion's mean E_wm above this quantile of random
     success: float = 0.90  # stage 2: lifetimes correct from trial `from_trial` on, OS and SS
     inborn_kept: float = 0.90  # control: stage 1 under the other rewards keeps its answer
     lesion_success: float = 0.10  # control: reward agent silenced, OS success at most this
+    drives_without_wm: float = 0.90  # control: wm agent silenced, pairs still end in an arm
     win_stay: float = 0.75  # learning mode: P(stay | win) at least this is "win-stay"
     lose_shift: float = 0.75  # learning mode: P(shift | loss) at least this is "lose-shift"
     min_events: int = 5  # fewer wins or losses than this: the mode is "undetermined"
@@ -251,8 +253,11 @@ WHAT = {
     "ss_success": "lifetimes correct in every trial from the third on, SS rewards",
     "inborn_kept": "stage-1 champion under the other rewards: pairs given the inborn answer",
     "lesion_os_success": "reward agent (VTA) silenced: lifetimes correct from the third on, OS",
+    "drives_without_wm": "working-memory agent silenced: pairs that end in an arm, `any` rewards",
 }
-CONTROLS = ("inborn_kept", "lesion_os_success")
+CONTROLS = ("inborn_kept", "lesion_os_success", "drives_without_wm")
+# Controls a study may require of a stage besides its criterion (stage -> names).
+REQUIRABLE = {1: ("drives_without_wm",)}
 
 
 def check(name: str, value: float | None, op: str, threshold: float, seed: int | None) -> dict:
@@ -394,7 +399,9 @@ def inborn_control(champion, lifetimes, seed, backend="auto", th=Thresholds()) -
     return out
 
 
-def stage_1(champion, lifetimes, seed, backend="auto", th=Thresholds(), random=None) -> dict:
+def stage_1(
+    champion, lifetimes, seed, backend="auto", th=Thresholds(), random=None, silenced=True
+) -> dict:
     inborn = inborn_strategy(champion)
     name = NAMES[inborn]
     res, run = _run(champion, "inborn", name, lifetimes, seed, backend, th)
@@ -406,7 +413,24 @@ def stage_1(champion, lifetimes, seed, backend="auto", th=Thresholds(), random=N
         check("pairs_correct", run["pairs_correct"], ">=", th.pairs_correct, run["seed"]),
         check("wm_above_random", wm["champion_mean"], ">", wm["random_quantile"], run["seed"]),
     ]
-    return {"checks": checks, "inborn": run, "working_memory": wm}
+    out = {"checks": checks, "inborn": run, "working_memory": wm}
+    if silenced:
+        out["wm_silenced"] = wm_silenced(champion, lifetimes, seed, backend, th)
+        checks.append(out["wm_silenced"].pop("check"))
+    return out
+
+
+def wm_silenced(champion, lifetimes, seed, backend="auto", th=Thresholds()) -> dict:
+    """A stage-1 champion with its working-memory agent silenced, under ``any`` rewards: does
+    the robot still drive to an arm? Where it does, the memory only biases a motor that moves
+    on its own, and a redesign that replaces the memory's output link has a working motor to
+    start from; where it does not, the frozen motor needs that link to move at all."""
+    agent = champion.experiment.measures.get("wm")
+    _, out = _run(champion, "wm-silenced", "any", lifetimes, seed, backend, th, (agent,))
+    out["agent"] = agent
+    out["check"] = check("drives_without_wm", out["pairs_correct"], ">=", th.drives_without_wm,
+                         out["seed"])  # fmt: skip
+    return out
 
 
 def stage_2(champion, lifetimes, seed, backend="auto", th=Thresholds()) -> dict:
@@ -514,17 +538,25 @@ def success_checks(
     seed: int,
     backend: str = "auto",
     thresholds: Thresholds = Thresholds(),
+    require: Sequence[str] = (),
 ) -> list[dict]:
     """A stage's success criterion alone, without the controls (what a study checks):
     stage 0, every pair of every lifetime under ``any`` reaches an arm; stage 1, the
     criteria of :func:`stage_1`; stage 2, every trial from ``from_trial`` on correct in
-    enough lifetimes under OS and under SS. Each a :func:`check` dict."""
+    enough lifetimes under OS and under SS. Each a :func:`check` dict. ``require``: controls
+    that must pass as well (:data:`REQUIRABLE`, e.g. stage 1's ``drives_without_wm``)."""
     th = thresholds
+    allowed = list(REQUIRABLE.get(stage, ()))
+    unknown = sorted(set(require) - set(allowed))
+    if unknown:
+        what = f"stage {stage}: cannot require {unknown[0]!r}"
+        raise ExperimentError(f"{what} (choose from {allowed or 'none'})")
     if stage == 0:
         _, run = _run(champion, "any", "any", lifetimes, seed, backend, th)
         return [check("pairs_reach_an_arm", run["pairs_correct"], ">=", 1.0, run["seed"])]
     if stage == 1:
-        return stage_1(champion, lifetimes, seed, backend, th)["checks"]
+        silenced = "drives_without_wm" in require
+        return stage_1(champion, lifetimes, seed, backend, th, silenced=silenced)["checks"]
     if stage == 2:
         out = []
         for strategy in (OS, SS):

@@ -20,6 +20,7 @@ A study file (TOML)::
     epochs = 80                   # the budget
     stop = true                   # false: spend the whole budget, no checks
     gate = true                   # false: the next stage runs even if this one is unmet
+    require = ["drives_without_wm"]   # controls that must pass too (criterion 1: this one)
 
 Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
 at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
@@ -47,7 +48,7 @@ import numpy as np
 from hcce import store
 from hcce.brain.model import where
 from hcce.experiments import replay as rp
-from hcce.experiments.criteria import Thresholds, success_checks
+from hcce.experiments.criteria import REQUIRABLE, Thresholds, success_checks
 from hcce.experiments.spec import ExperimentError
 from hcce.store import atomic
 
@@ -57,6 +58,7 @@ MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
 STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
 STAGE_KEYS = {
     "name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop", "gate",
+    "require",
 }  # fmt: skip
 RESULT_VERSION = 1
 
@@ -72,6 +74,7 @@ class Stage:
     trials: int | None = None  # lifetime length of checks and test (stage 2: 6, the paper's)
     stop: bool = True  # stop at the first check met; False: spend the whole budget, no checks
     gate: bool = True  # an unmet stage ends its seed's chain; False: the next stage runs anyway
+    require: tuple[str, ...] = ()  # controls that must pass besides the criterion
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,13 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
         for label, value in (("stop", stop), ("gate", gate)):
             if not isinstance(value, bool):
                 raise ExperimentError(f"{where_}: {label} must be true or false, got {value!r}")
+        require = entry.get("require", [])
+        allowed = REQUIRABLE.get(criterion, ())
+        if not isinstance(require, list) or any(r not in allowed for r in require):
+            raise ExperimentError(
+                f"{where_}: require must be a list of {list(allowed) or 'nothing'} "
+                f"for criterion {criterion}, got {require!r}"
+            )
         stages.append(
             Stage(
                 name=name,
@@ -149,6 +159,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 trials=None if trials is None else _int(trials, "trials", where_, 1),
                 stop=stop,
                 gate=gate,
+                require=tuple(require),
             )
         )
         if stages[-1].epochs > MAX_EPOCHS:
@@ -220,7 +231,9 @@ def _champion_of(exp, engine, state, evaluate, source: str) -> rp.Champion:
 def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> dict:
     if stage.trials is not None:
         champion = rp.with_trials(champion, stage.trials)
-    checks = success_checks(champion, stage.criterion, lifetimes, seed, thresholds=Thresholds())
+    checks = success_checks(
+        champion, stage.criterion, lifetimes, seed, thresholds=Thresholds(), require=stage.require
+    )
     return {"met": all(c["passed"] for c in checks), "checks": checks}
 
 

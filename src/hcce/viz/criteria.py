@@ -30,6 +30,8 @@ def _runs(result: dict) -> list[tuple[str, dict]]:
         if k != "agent"
     ]
     runs += [(f"reversal {k}", v) for k, v in result.get("reversal", {}).items()]
+    if "wm_silenced" in result:
+        runs.append((f"any, {result['wm_silenced']['agent']} silenced", result["wm_silenced"]))
     if "control" in result:
         runs.append((f"control {result['control']['champion']}", result["control"]))
     return [(label, run) for label, run in runs if run]
