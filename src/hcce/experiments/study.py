@@ -129,7 +129,8 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 raise ExperimentError(f"{where_}: source {src!r} must be a location string")
             if loc.startswith("stage:") and loc[6:] not in earlier:
                 raise ExperimentError(f"{where_}: source {src!r}: no earlier stage {loc[6:]!r}")
-            if "{" in loc.replace("{seed}", "") or "}" in loc.replace("{seed}", ""):
+            unfilled = loc.replace("{seed}", "")
+            if "{" in unfilled or "}" in unfilled:
                 raise ExperimentError(
                     f"{where_}: source {src!r}: the only placeholder a location takes is {{seed}}"
                 )
