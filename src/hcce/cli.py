@@ -706,8 +706,9 @@ def study_report(
     if csv is not None:
         import csv as csv_module
 
-        columns = ("seed", "stage", "met", "stopped_by_check", "epochs", "evaluations",
-                   "check_lifetimes", "wall_seconds", "command")  # fmt: skip
+        columns = ("seed", "stage", "met", "stopped_by_check", "gave_up_at", "epochs",
+                   "evaluations", "check_lifetimes", "best_score", "wall_seconds",
+                   "command")  # fmt: skip
         with open(csv, "w", newline="") as f:
             writer = csv_module.writer(f)
             writer.writerow(columns)
@@ -728,7 +729,7 @@ def study_report(
 
 
 def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
-    from hcce.experiments.study import collect
+    from hcce.experiments.study import collect, met_label
 
     data = data or collect(spec, study_dir)
     table = Table(title=f"study {spec.name}: {len(spec.seeds)} seeds")
@@ -737,7 +738,7 @@ def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
     for row in data["results"]:
         test = ", ".join(f"{c['name']} {c['value']:.3g}" for c in row["test"]["checks"]
                          if c["value"] is not None)  # fmt: skip
-        table.add_row(str(row["seed"]), row["stage"], "yes" if row["met"] else "no",
+        table.add_row(str(row["seed"]), row["stage"], met_label(row),
                       str(row["epochs"]), f"{row['evaluations']:,}", test)  # fmt: skip
     console.print(table)
     for name, rate in data["rates"].items():

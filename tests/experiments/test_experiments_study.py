@@ -146,6 +146,42 @@ def test_an_ungated_stage_lets_the_chain_go_on_and_the_chain_fail(tmp_path) -> N
     assert rates["chain"]["met"] == 0  # whatever q2 did, the chain failed at q1
 
 
+def test_a_hopeless_run_gives_up_and_is_a_tested_failure(tmp_path, monkeypatch) -> None:
+    """From give_up's epoch on, a run whose best score so far is below the bound stops there:
+    unmet, tested like any run, the chain ends; a run above the bound is not stopped."""
+    calls: list = []
+    real = st.success_checks
+
+    def never(champion, stage, lifetimes, seed, backend="auto", thresholds=None, require=()):
+        calls.append(seed)
+        return [{**c, "passed": False} for c in real(champion, stage, lifetimes, seed, backend)]
+
+    monkeypatch.setattr(st, "success_checks", never)  # no check or test passes
+    base = _study(tmp_path, seeds=(1,), epochs=6).text
+    text = base.replace("epochs = 6\n", "epochs = 6\ngive_up = { epoch = 3, below = 1.0 }\n", 1)
+    study = st.study_from_text(text, str(write(tmp_path, "give-up", text)))
+    assert study.stages[0].give_up == (3, 1.0)
+    lines: list[str] = []
+    (result,) = st.run_study(study, tmp_path / "s", say=lines.append)
+    metrics = store.RunDir.open(tmp_path / "s" / "seed-1" / "q1").metrics().epochs()
+    best = float(np.nanmax(metrics["best_score"]))
+    assert best < 1.0 and result["best_score"] == best  # the tiny stage never scores 1
+    assert result["gave_up_at"] == 3 and result["epochs"] == 3 and not result["met"]
+    assert result["stopped_by_check"] is None and result["checks"] == 1  # the check at 2
+    assert calls == [st.check_seed(1, 2), st.test_seed(1)]  # then tested on its own stream
+    assert any("given up" in line for line in lines)
+    assert st.met_label(result) == "no (gave up at 3)"
+    assert st.collect(study, tmp_path / "s")["rates"]["chain"] == {
+        "met": 0, "runs": 1, "wilson95": list(st.wilson(0, 1))
+    }  # fmt: skip
+    # a run whose best so far is at the bound is not stopped: the budget is spent
+    monkeypatch.setattr(st, "_best_so_far", lambda _: 0.25)
+    low = "epochs = 4\ngive_up = { epoch = 3, below = 0.25 }\n"
+    study = st.study_from_text(base.replace("epochs = 6\n", low, 1), "low.toml")
+    (result,) = st.run_study(study, tmp_path / "low", say=lambda _: None)
+    assert result["gave_up_at"] is None and result["epochs"] == 4
+
+
 def test_a_location_source_is_filled_in_per_seed(tmp_path) -> None:
     """A study can build on another study's runs seed by seed: ``{seed}`` in a location."""
     text = _study(tmp_path).text.replace('"stage:q1"', '"other/seed-{seed}/q1"')
@@ -168,6 +204,9 @@ def test_bad_study_files_are_named(tmp_path) -> None:
         ("trials = 1", 'trials = 1\nstop = "no"', "stop must be true or false"),
         ('"stage:q1"', '"runs/seed-{sed}/q1"', "the only placeholder a location takes is {seed}"),
         ("trials = 1", 'trials = 1\nrequire = ["drives_without_wm"]', "nothing for criterion 2"),
+        ("trials = 1", "trials = 1\ngive_up = { epoch = 3 }", "give_up must be"),
+        ("trials = 1", "trials = 1\ngive_up = { epoch = 3, below = 2 }", "0 < X <= 1"),
+        ("trials = 1", "trials = 1\ngive_up = { epoch = 0, below = 0.1 }", "give_up epoch"),
     ):
         with pytest.raises(ExperimentError, match=match):
             st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))

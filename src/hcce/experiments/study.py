@@ -21,6 +21,8 @@ A study file (TOML)::
     stop = true                   # false: spend the whole budget, no checks
     gate = true                   # false: the next stage runs even if this one is unmet
     require = ["drives_without_wm"]   # controls that must pass too (criterion 1: this one)
+    give_up = { epoch = 20, below = 0.02 }  # from epoch 20 on, a run whose best score so far
+                                  # is below 0.02 stops: a recorded failure, tested as any
 
 Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
 at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
@@ -58,7 +60,7 @@ MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
 STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
 STAGE_KEYS = {
     "name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop", "gate",
-    "require",
+    "require", "give_up",
 }  # fmt: skip
 RESULT_VERSION = 1
 
@@ -75,6 +77,9 @@ class Stage:
     stop: bool = True  # stop at the first check met; False: spend the whole budget, no checks
     gate: bool = True  # an unmet stage ends its seed's chain; False: the next stage runs anyway
     require: tuple[str, ...] = ()  # controls that must pass besides the criterion
+    # (epoch, below): from that epoch on, a run whose best score so far (the top level's
+    # score of each epoch's best assembly) is below ``below`` stops unmet
+    give_up: tuple[int, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,23 @@ def _int(value, label: str, at: str, low: int = 0) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise ExperimentError(f"{at}: {label} must be an integer >= {low}, got {value!r}")
     return value
+
+
+def _give_up(value, at: str) -> tuple[int, float] | None:
+    if value is None:
+        return None
+    below = value.get("below") if isinstance(value, dict) else None
+    if (
+        not isinstance(value, dict)
+        or set(value) != {"epoch", "below"}
+        or isinstance(below, bool)
+        or not isinstance(below, int | float)
+        or not 0 < below <= 1
+    ):
+        raise ExperimentError(
+            f"{at}: give_up must be {{ epoch = E, below = X }} with 0 < X <= 1, got {value!r}"
+        )
+    return _int(value["epoch"], "give_up epoch", at, 1), float(below)
 
 
 def study_from_text(text: str, source: str = "<study>") -> Study:
@@ -149,6 +171,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 f"{where_}: require must be a list of {list(allowed) or 'nothing'} "
                 f"for criterion {criterion}, got {require!r}"
             )
+        give_up = _give_up(entry.get("give_up"), where_)
         stages.append(
             Stage(
                 name=name,
@@ -161,6 +184,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 stop=stop,
                 gate=gate,
                 require=tuple(require),
+                give_up=give_up,
             )
         )
         if stages[-1].epochs > MAX_EPOCHS:
@@ -238,6 +262,13 @@ def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> di
     return {"met": all(c["passed"] for c in checks), "checks": checks}
 
 
+def _best_so_far(run_dir: Path) -> float:
+    """The best of a run's per-epoch best scores so far (0 before its first epoch)."""
+    scores = np.asarray(store.RunDir.open(run_dir).metrics().epochs()["best_score"], float)
+    scores = scores[np.isfinite(scores)]
+    return float(scores.max()) if scores.size else 0.0
+
+
 def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
     """Where each source of a seed's stage is: its earlier stage's run, or the location with
     ``{seed}`` filled in (a study building on another study's runs, seed by seed)."""
@@ -266,6 +297,19 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     start = time.perf_counter()
 
     def stop(state, engine, evaluate) -> bool:
+        return met(state, engine, evaluate) or hopeless(state.epoch)
+
+    def hopeless(epoch: int) -> bool:
+        if stage.give_up is None or epoch < stage.give_up[0]:
+            return False
+        best = _best_so_far(out)
+        if best < stage.give_up[1]:
+            say(f"seed {seed} {stage.name} epoch {epoch}: best score so far {best:.3g} "
+                f"below {stage.give_up[1]:g}: given up")  # fmt: skip
+            return True
+        return False
+
+    def met(state, engine, evaluate) -> bool:
         if not stage.stop or state.epoch == 0 or state.epoch % study.check_every:
             return False
         if state.epoch not in checks:  # a resumed run asks again where it stopped
@@ -291,6 +335,8 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     run = store.RunDir.open(out)
     epochs = run.latest_checkpoint() or 0
     met_at = next((e for e in sorted(checks) if checks[e]["met"]), None)
+    # the run ended before its budget with no check met: only a give-up stops it so
+    gave_up = epochs if met_at is None and epochs < stage.epochs else None
     test = _judge(rp.load(str(out)), stage, study.test_lifetimes, test_seed(seed))
     metrics = run.metrics().epochs()
     result = {
@@ -300,6 +346,8 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
         "stage": stage.name,
         "experiment": exp.name,
         "stopped_by_check": met_at,
+        "gave_up_at": gave_up,
+        "best_score": _best_so_far(out),
         "epochs": epochs,
         "evaluations": int(np.nansum(metrics["evaluations"])),
         "checks": len(checks),
@@ -467,6 +515,14 @@ def collect(study: Study, study_dir: str | Path) -> dict:
         rates[stage.name] = {"met": k, "runs": len(got), "wilson95": list(wilson(k, len(got)))}
     rates["chain"] = {"met": chain_k, "runs": chain_n, "wilson95": list(wilson(chain_k, chain_n))}
     return {"study": study.name, "seeds": list(study.seeds), "results": rows, "rates": rates}
+
+
+def met_label(result: dict) -> str:
+    """A stage result's outcome in words: yes, no, or no with the epoch its run gave up."""
+    if result["met"]:
+        return "yes"
+    at = result.get("gave_up_at")
+    return "no" if at is None else f"no (gave up at {at})"
 
 
 def ecdf(values: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hcce.experiments.study import ecdf
+from hcce.experiments.study import ecdf, met_label
 from hcce.viz import html as h
 
 
@@ -51,7 +51,7 @@ def study_page(data: dict) -> str:
             if c["value"] is not None
         )
         build = r.get("build") or {}
-        rows.append((r["seed"], r["stage"], "yes" if r["met"] else "no", r["epochs"],
+        rows.append((r["seed"], r["stage"], met_label(r), r["epochs"],
                      f"{r['evaluations']:,}", f"{r.get('wall_seconds', 0) / 60:.1f}",
                      build.get("cpu", "?"), test, r.get("command", "")))  # fmt: skip
     body = (
