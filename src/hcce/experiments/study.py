@@ -21,8 +21,8 @@ A study file (TOML)::
     stop = true                   # false: spend the whole budget, no checks
     gate = true                   # false: the next stage runs even if this one is unmet
     require = ["drives_without_wm"]   # controls that must pass too (criterion 1: this one)
-    give_up = { epoch = 20, below = 0.02 }  # from epoch 20 on, a run whose best score so far
-                                  # is below 0.02 stops: a recorded failure, tested as any
+    give_up = { epoch = 20, below = 0.005 }  # from epoch 20 on, a run whose best score so
+                                  # far is below 0.005 stops: a recorded failure, tested as any
 
 Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
 at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
@@ -104,18 +104,17 @@ def _int(value, label: str, at: str, low: int = 0) -> int:
 def _give_up(value, at: str) -> tuple[int, float] | None:
     if value is None:
         return None
-    below = value.get("below") if isinstance(value, dict) else None
     if (
         not isinstance(value, dict)
         or set(value) != {"epoch", "below"}
-        or isinstance(below, bool)
-        or not isinstance(below, int | float)
-        or not 0 < below <= 1
+        or isinstance(value["below"], bool)
+        or not isinstance(value["below"], int | float)
+        or not 0 < value["below"] <= 1
     ):
         raise ExperimentError(
             f"{at}: give_up must be {{ epoch = E, below = X }} with 0 < X <= 1, got {value!r}"
         )
-    return _int(value["epoch"], "give_up epoch", at, 1), float(below)
+    return _int(value["epoch"], "give_up epoch", at, 1), float(value["below"])
 
 
 def study_from_text(text: str, source: str = "<study>") -> Study:
@@ -262,11 +261,16 @@ def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> di
     return {"met": all(c["passed"] for c in checks), "checks": checks}
 
 
-def _best_so_far(run_dir: Path) -> float:
-    """The best of a run's per-epoch best scores so far (0 before its first epoch)."""
-    scores = np.asarray(store.RunDir.open(run_dir).metrics().epochs()["best_score"], float)
+def _best_of(scores) -> float:
+    """The best of a run's per-epoch best scores (0 before its first epoch)."""
+    scores = np.asarray(scores, float)
     scores = scores[np.isfinite(scores)]
     return float(scores.max()) if scores.size else 0.0
+
+
+def _best_so_far(run_dir: Path) -> float:
+    """:func:`_best_of` the scores a run has recorded so far."""
+    return _best_of(store.RunDir.open(run_dir).metrics().epochs()["best_score"])
 
 
 def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
@@ -336,7 +340,7 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     epochs = run.latest_checkpoint() or 0
     met_at = next((e for e in sorted(checks) if checks[e]["met"]), None)
     # the run ended before its budget with no check met: only a give-up stops it so
-    gave_up = epochs if met_at is None and epochs < stage.epochs else None
+    gave_up = stage.give_up is not None and met_at is None and epochs < stage.epochs
     test = _judge(rp.load(str(out)), stage, study.test_lifetimes, test_seed(seed))
     metrics = run.metrics().epochs()
     result = {
@@ -346,8 +350,8 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
         "stage": stage.name,
         "experiment": exp.name,
         "stopped_by_check": met_at,
-        "gave_up_at": gave_up,
-        "best_score": _best_so_far(out),
+        "gave_up_at": epochs if gave_up else None,
+        "best_score": _best_of(metrics["best_score"]),
         "epochs": epochs,
         "evaluations": int(np.nansum(metrics["evaluations"])),
         "checks": len(checks),
