@@ -248,6 +248,11 @@ def test_criteria_wiring_with_simulated_agents(monkeypatch) -> None:
     assert [c["name"] for c in plain] == ["pairs_correct", "wm_above_random"]
     required = cr.success_checks(one, 1, 40, 3, require=("drives_without_wm",))
     assert [c["name"] for c in required][-1] == "drives_without_wm"
+    # a study's bound on the champion's mean E_wm (0.3 here): one more criterion, after the rest
+    for bound, passed in ((0.29, True), (0.31, False)):
+        bounded = cr.success_checks(one, 1, 40, 3, thresholds=cr.Thresholds(wm_at_least=bound))
+        assert [c["name"] for c in bounded] == ["pairs_correct", "wm_above_random", "wm_at_least"]
+        assert bounded[-1]["value"] == pytest.approx(0.3) and bounded[-1]["passed"] is passed
     with pytest.raises(ValueError, match="cannot require 'inborn_kept'"):
         cr.success_checks(one, 1, 40, 3, require=("inborn_kept",))
     assert checks["pairs_correct"]["value"] == 1.0 and checks["pairs_correct"]["passed"]

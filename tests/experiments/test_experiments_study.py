@@ -193,6 +193,20 @@ def test_a_location_source_is_filled_in_per_seed(tmp_path) -> None:
     assert st._stage_sources(tmp_path, 3, chained) == {"q1": str(tmp_path / "seed-3" / "q1")}
 
 
+def test_a_stage_1_bound_on_working_memory_reaches_its_checks(tmp_path, monkeypatch) -> None:
+    text = _study(tmp_path).text.replace("epochs = 4\n", "epochs = 4\nwm_at_least = 0.25\n", 1)
+    study = st.study_from_text(text, str(tmp_path / "tiny-study.toml"))
+    assert [s.wm_at_least for s in study.stages] == [0.25, 0.0]
+    seen = []
+
+    def fake(champion, stage, lifetimes, seed, thresholds, require):
+        seen.append(thresholds.wm_at_least)
+        return [{"passed": True}]
+
+    monkeypatch.setattr(st, "success_checks", fake)
+    assert st._judge(None, study.stages[0], 2, 5)["met"] and seen == [0.25]
+
+
 def test_bad_study_files_are_named(tmp_path) -> None:
     good = _study(tmp_path).text
     for old, new, match in (
@@ -207,6 +221,12 @@ def test_bad_study_files_are_named(tmp_path) -> None:
         ("trials = 1", "trials = 1\ngive_up = { epoch = 3 }", "give_up must be"),
         ("trials = 1", "trials = 1\ngive_up = { epoch = 3, below = 2 }", "0 < X <= 1"),
         ("trials = 1", "trials = 1\ngive_up = { epoch = 0, below = 0.1 }", "give_up epoch"),
+        ("trials = 1", "trials = 1\nwm_at_least = 0.2", "bounds criterion 1's E_wm, not 2's"),
+        (
+            "trials = 1",
+            "trials = 1\nwm_at_least = 1.5",
+            r"wm_at_least must be a number in \[0, 1\)",
+        ),
     ):
         with pytest.raises(ExperimentError, match=match):
             st.study_from_text(good.replace(old, new), str(tmp_path / "tiny-study.toml"))

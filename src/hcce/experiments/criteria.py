@@ -49,6 +49,9 @@ class Thresholds:
 
     pairs_correct: float = 0.95  # stage 1: fraction of pairs correct, inborn strategy
     wm_quantile: float = 0.95  # stage 1: champion's mean E_wm above this quantile of random
+    # stage 1, where a study asks (0: not asked): the champion's mean E_wm at least this, so
+    # that stage 2 builds on memory it can use, not on memory barely above random assemblies'
+    wm_at_least: float = 0.0
     success: float = 0.90  # stage 2: lifetimes correct from trial `from_trial` on, OS and SS
     inborn_kept: float = 0.90  # control: stage 1 under the other rewards keeps its answer
     lesion_success: float = 0.10  # control: reward agent silenced, OS success at most this
@@ -249,6 +252,7 @@ WHAT = {
     "pairs_reach_an_arm": "pairs that end in an arm, `any` rewards (both arms correct)",
     "pairs_correct": "pairs correct under the inborn strategy's rewards",
     "wm_above_random": "mean E_wm above that quantile of random assemblies' E_wm",
+    "wm_at_least": "mean E_wm at least this (a study's bound)",
     "os_success": "lifetimes correct in every trial from the third on, OS rewards",
     "ss_success": "lifetimes correct in every trial from the third on, SS rewards",
     "inborn_kept": "stage-1 champion under the other rewards: pairs given the inborn answer",
@@ -413,6 +417,8 @@ def stage_1(
         check("pairs_correct", run["pairs_correct"], ">=", th.pairs_correct, run["seed"]),
         check("wm_above_random", wm["champion_mean"], ">", wm["random_quantile"], run["seed"]),
     ]
+    if th.wm_at_least > 0:
+        checks.append(check("wm_at_least", wm["champion_mean"], ">=", th.wm_at_least, run["seed"]))
     out = {"checks": checks, "inborn": run, "working_memory": wm}
     if silenced:
         out["wm_silenced"] = wm_silenced(champion, lifetimes, seed, backend, th)

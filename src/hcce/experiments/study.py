@@ -23,6 +23,7 @@ A study file (TOML)::
     require = ["drives_without_wm"]   # controls that must pass too (criterion 1: this one)
     give_up = { epoch = 20, below = 0.005 }  # from epoch 20 on, a run whose best score so
                                   # far is below 0.005 stops: a recorded failure, tested as any
+    wm_at_least = 0.25            # criterion 1: the champion's mean E_wm at least this too
 
 Key streams. A run's epochs and champion selection use its own keys (docs/coevo.md). A check
 at epoch E of seed S replays on seeds derived from ``CHECK_BASE + 1000 S + E``, the test on
@@ -60,7 +61,7 @@ MAX_EPOCHS = 999  # check seeds of one seed stay below the next seed's
 STUDY_KEYS = {"format_version", "name", "description", "seeds", "check", "test", "stage"}
 STAGE_KEYS = {
     "name", "experiment", "set", "sources", "criterion", "epochs", "trials", "stop", "gate",
-    "require", "give_up",
+    "require", "give_up", "wm_at_least",
 }  # fmt: skip
 RESULT_VERSION = 1
 
@@ -80,6 +81,7 @@ class Stage:
     # (epoch, below): from that epoch on, a run whose best score so far (the top level's
     # score of each epoch's best assembly) is below ``below`` stops unmet
     give_up: tuple[int, float] | None = None
+    wm_at_least: float = 0.0  # criterion 1: a bound on the champion's mean E_wm (0: none)
 
 
 @dataclass(frozen=True)
@@ -171,6 +173,19 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 f"for criterion {criterion}, got {require!r}"
             )
         give_up = _give_up(entry.get("give_up"), where_)
+        wm_at_least = entry.get("wm_at_least", 0.0)
+        if (
+            isinstance(wm_at_least, bool)
+            or not isinstance(wm_at_least, int | float)
+            or not (0 <= wm_at_least < 1)
+        ):
+            raise ExperimentError(
+                f"{where_}: wm_at_least must be a number in [0, 1), got {wm_at_least!r}"
+            )
+        if wm_at_least and criterion != 1:
+            raise ExperimentError(
+                f"{where_}: wm_at_least bounds criterion 1's E_wm, not {criterion}'s"
+            )
         stages.append(
             Stage(
                 name=name,
@@ -184,6 +199,7 @@ def study_from_text(text: str, source: str = "<study>") -> Study:
                 gate=gate,
                 require=tuple(require),
                 give_up=give_up,
+                wm_at_least=float(wm_at_least),
             )
         )
         if stages[-1].epochs > MAX_EPOCHS:
@@ -255,8 +271,9 @@ def _champion_of(exp, engine, state, evaluate, source: str) -> rp.Champion:
 def _judge(champion: rp.Champion, stage: Stage, lifetimes: int, seed: int) -> dict:
     if stage.trials is not None:
         champion = rp.with_trials(champion, stage.trials)
+    thresholds = Thresholds(wm_at_least=stage.wm_at_least)
     checks = success_checks(
-        champion, stage.criterion, lifetimes, seed, thresholds=Thresholds(), require=stage.require
+        champion, stage.criterion, lifetimes, seed, thresholds=thresholds, require=stage.require
     )
     return {"met": all(c["passed"] for c in checks), "checks": checks}
 
