@@ -50,7 +50,7 @@ WORLD_PARTS = {"maze": MazeConfig, "robot": RobotConfig, "sensors": SensorConfig
 WORLD_KEYS = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps", *WORLD_PARTS}
 EVAL_KEYS = {
     "coverage", "chunk_size", "backend", "champion_candidates", "champion_lifetimes",
-    "lifetimes",
+    "lifetimes", "counterbalance",
 }  # fmt: skip
 
 
@@ -87,6 +87,7 @@ class Evaluation:
     champion_candidates: int = 10
     champion_lifetimes: int = 20
     lifetimes: int = 1  # lifetimes per task per evaluation (mean of their measures)
+    counterbalance: bool = False  # lifetimes in pairs with opposite first cues
 
 
 @dataclass(frozen=True)
@@ -224,6 +225,18 @@ def _evaluation(table: dict, source: str, text: str) -> Evaluation:
                 source, text, key,
                 f"[evaluation] {key} must be one of {', '.join(allowed)}, got {value!r}",
             )  # fmt: skip
+    counterbalance = table.get("counterbalance", False)
+    if not isinstance(counterbalance, bool):
+        raise _fail(
+            source, text, "counterbalance",
+            f"[evaluation] counterbalance must be true or false, got {counterbalance!r}",
+        )  # fmt: skip
+    if counterbalance and table.get("lifetimes", 1) % 2:
+        raise _fail(
+            source, text, "counterbalance",
+            "[evaluation] counterbalance pairs a task's lifetimes: lifetimes must be even, "
+            f"got {table.get('lifetimes', 1)}",
+        )  # fmt: skip
     return Evaluation(**table)
 
 

@@ -110,11 +110,20 @@ def reset_noise_key(lifetime_key: jax.Array) -> jax.Array:
 
 def cue_sides(lifetime_key: jax.Array, config: WorldConfig) -> jax.Array:
     """Cue side (LEFT/RIGHT) of every pair (2·T,): each trial has one of each, order drawn."""
-    base = jax.random.fold_in(lifetime_key, _STREAM_CUES)
     trials = jnp.arange(config.trials)
-    first_right = jax.vmap(lambda i: jax.random.bernoulli(jax.random.fold_in(base, i)))(trials)
-    first = jnp.where(first_right, RIGHT, LEFT).astype(jnp.int32)
+    first = jax.vmap(lambda i: _trial_first_cue(lifetime_key, i))(trials)
     return jnp.stack([first, 1 - first], -1).reshape(-1)
+
+
+def first_cue(lifetime_key: jax.Array) -> jax.Array:
+    """Cue side of a lifetime's first pair: ``cue_sides(key, config)[0]`` for every T."""
+    return _trial_first_cue(lifetime_key, 0)
+
+
+def _trial_first_cue(lifetime_key: jax.Array, trial) -> jax.Array:
+    base = jax.random.fold_in(lifetime_key, _STREAM_CUES)
+    first_right = jax.random.bernoulli(jax.random.fold_in(base, trial))
+    return jnp.where(first_right, RIGHT, LEFT).astype(jnp.int32)
 
 
 def start_poses(lifetime_key: jax.Array, config: WorldConfig) -> jax.Array:
