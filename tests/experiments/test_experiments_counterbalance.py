@@ -8,10 +8,10 @@ import pytest
 
 from experiment_cases import STAGE_1
 from hcce.coevo.keys import lifetime_keys
-from hcce.experiments.evaluator import Evaluator, counterbalanced_keys
+from hcce.experiments.evaluator import Evaluator
 from hcce.experiments.spec import ExperimentError, experiment_from_text
 from hcce.world.config import WorldConfig
-from hcce.world.protocol import cue_sides, first_cue
+from hcce.world.protocol import counterbalanced_keys, cue_sides, first_cue
 
 
 def _words(keys) -> np.ndarray:

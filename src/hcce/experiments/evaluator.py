@@ -9,10 +9,10 @@ task, then lifetime; pair and step keys are the world's). The same key for every
 batch order or chunking.
 
 ``[evaluation] counterbalance``: a task's lifetimes come in pairs whose first cues are on
-opposite sides (:func:`counterbalanced_keys`). With two lifetimes drawn independently, half the
-epochs give both the same first cue; a network that picks one arm on its first run and keeps
-the strategy that choice happened to follow is then scored right (or wrong) on the whole task
-by luck, and selection cannot see whether it can switch strategy.
+opposite sides (:func:`hcce.world.protocol.counterbalanced_keys`). With two lifetimes drawn
+independently, half the epochs give both the same first cue; a network that picks one arm on
+its first run and keeps the strategy that choice happened to follow is then scored right (or
+wrong) on the whole task by luck, and selection cannot see whether it can switch strategy.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from hcce.brain.rollout import (
 from hcce.coevo.keys import lifetime_keys
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
-from hcce.world.protocol import first_cue
+from hcce.world.protocol import counterbalanced_keys
 
 
 def measure_config(exp: Experiment) -> MeasureConfig:
@@ -64,33 +64,6 @@ def _reducer(config: MeasureConfig, n_neurons: tuple[tuple[str, int], ...]) -> R
         update=update,
         finalize=lambda acc: finalize(acc, config),
     )
-
-
-COUNTERBALANCE_TRIES = 64  # candidates per lifetime: all 64 miss with probability 2**-64
-
-
-@jax.jit
-def counterbalanced_keys(keys: jax.Array) -> jax.Array:
-    """``[tasks, L]`` lifetime keys with lifetime 2k+1 of each task re-keyed where needed so
-    that its first cue is the other side than lifetime 2k's: it keeps its key if that is so
-    already, else takes the first ``fold_in(key, j)``, j = 1, 2, ..., whose first cue differs.
-    Lifetime 2k (and an odd L's last one) keeps its key, so the pairs are as independent as
-    before in everything but that first cue. Integer arithmetic only (threefry): the same keys
-    on every machine."""
-    pairs = keys.shape[1] // 2
-    if pairs == 0:
-        return keys
-    cues = jax.vmap(jax.vmap(first_cue))
-    even, odd = keys[:, 0 : 2 * pairs : 2], keys[:, 1 : 2 * pairs : 2]
-    rekey = jax.vmap(lambda j: jax.vmap(jax.vmap(lambda k: jax.random.fold_in(k, j)))(odd))
-    tries = rekey(jnp.arange(1, COUNTERBALANCE_TRIES))
-    candidates = jnp.concatenate([odd[None], tries])  # [tries, tasks, pairs], the key first
-    hit = jax.vmap(cues)(candidates) != cues(even)[None]
-    first = jnp.argmax(hit, axis=0)  # the first that differs (0, kept as drawn, if none)
-    data = jax.random.key_data(candidates)
-    chosen = jnp.take_along_axis(data, first[None, ..., None], axis=0)[0]
-    data = jax.random.key_data(keys).at[:, 1 : 2 * pairs : 2].set(chosen)
-    return jax.random.wrap_key_data(data, impl=jax.random.key_impl(keys))
 
 
 def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):

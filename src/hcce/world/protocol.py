@@ -126,6 +126,33 @@ def _trial_first_cue(lifetime_key: jax.Array, trial) -> jax.Array:
     return jnp.where(first_right, RIGHT, LEFT).astype(jnp.int32)
 
 
+COUNTERBALANCE_TRIES = 64  # candidates per lifetime: all 64 miss with probability 2**-64
+
+
+@jax.jit
+def counterbalanced_keys(keys: jax.Array) -> jax.Array:
+    """``[tasks, L]`` lifetime keys with lifetime 2k+1 of each task re-keyed where needed so
+    that its first cue is the other side than lifetime 2k's: it keeps its key if that is so
+    already, else takes the first ``fold_in(key, j)``, j = 1, 2, ..., whose first cue differs.
+    Lifetime 2k (and an odd L's last one) keeps its key, so the pairs are as independent as
+    before in everything but that first cue. Integer arithmetic only (threefry): the same keys
+    on every machine."""
+    pairs = keys.shape[1] // 2
+    if pairs == 0:
+        return keys
+    cues = jax.vmap(jax.vmap(first_cue))
+    even, odd = keys[:, 0 : 2 * pairs : 2], keys[:, 1 : 2 * pairs : 2]
+    rekey = jax.vmap(lambda j: jax.vmap(jax.vmap(lambda k: jax.random.fold_in(k, j)))(odd))
+    tries = rekey(jnp.arange(1, COUNTERBALANCE_TRIES))
+    candidates = jnp.concatenate([odd[None], tries])  # [tries, tasks, pairs], the key first
+    hit = jax.vmap(cues)(candidates) != cues(even)[None]
+    first = jnp.argmax(hit, axis=0)  # the first that differs (0, kept as drawn, if none)
+    data = jax.random.key_data(candidates)
+    chosen = jnp.take_along_axis(data, first[None, ..., None], axis=0)[0]
+    data = jax.random.key_data(keys).at[:, 1 : 2 * pairs : 2].set(chosen)
+    return jax.random.wrap_key_data(data, impl=jax.random.key_impl(keys))
+
+
 def start_poses(lifetime_key: jax.Array, config: WorldConfig) -> jax.Array:
     """Jittered start pose (x, y, heading) of every pair (2·T, 3)."""
     maze = config.maze
