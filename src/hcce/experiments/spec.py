@@ -231,11 +231,12 @@ def _evaluation(table: dict, source: str, text: str) -> Evaluation:
             source, text, "counterbalance",
             f"[evaluation] counterbalance must be true or false, got {counterbalance!r}",
         )  # fmt: skip
-    if counterbalance and table.get("lifetimes", 1) % 2:
+    lifetimes = table.get("lifetimes", 1)
+    if counterbalance and lifetimes % 2:
         raise _fail(
             source, text, "counterbalance",
             "[evaluation] counterbalance pairs a task's lifetimes: lifetimes must be even, "
-            f"got {table.get('lifetimes', 1)}",
+            f"got {lifetimes}",
         )  # fmt: skip
     return Evaluation(**table)
 
