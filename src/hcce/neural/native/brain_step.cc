@@ -187,9 +187,9 @@ struct Kernel {
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
   // The presynaptic values of one vector slot. Where the build targets AVX-512 (newer cores)
   // the hardware gather: measured 7% faster on the kernel than scalar loads on an AVX-512 Xeon
-  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere the indices are read as scalars: on
-  // Zen 1 the gather instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs
-  // an extract per lane. Same values either way.
+  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere scalar loads: on Zen 1 the gather
+  // instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs an extract per
+  // lane. Same values either way.
   static inline vf gather(const float* base, const int16_t* idx) {
 #if defined(__AVX512F__)
     if constexpr (V == 8) {
@@ -203,8 +203,18 @@ struct Kernel {
       return load(reinterpret_cast<const float*>(&g));
     }
 #endif
+    // The indices four at a time, one 64-bit load each split in registers: the forward pass
+    // is bound by its loads on Zen 1, and this takes 6 of its 20 load slots a vector slot
+    // (kernel alone, one thread, B = 16: 4.15 -> 3.79 us an assembly-step without learning;
+    // docs/performance.md, 2026-12-22). The same values.
+    static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "index words are split low first");
     vf v;
-    for (int l = 0; l < V; ++l) v[l] = base[idx[l]];
+    for (int q = 0; q < V / 4; ++q) {
+      uint64_t word;
+      std::memcpy(&word, idx + 4 * q, sizeof(word));
+      for (int l = 0; l < 4; ++l)
+        v[4 * q + l] = base[static_cast<int16_t>(static_cast<uint16_t>(word >> (16 * l)))];
+    }
     return v;
   }
 
@@ -356,8 +366,12 @@ struct Kernel {
     int64_t slot = ag.w_off;  // start of the next tile and set's slots in consts, cols, weights
     for (int64_t t = 0; t < tiles; ++t) {
       vf h = {};
-      for (int set = 0; set < 3; ++set) {
-        const int64_t n = counts[3 * t + set];
+      // The tile's three sets lie one after the other: one loop over all their slots sums
+      // the same terms in the same order as a loop per set, with one loop exit (a branch
+      // the core mispredicts) a tile instead of three (on Zen 1: kernel alone, B = 16,
+      // 7.4 -> 6.8 us an assembly-step; docs/performance.md, 2026-12-22).
+      {
+        const int64_t n = counts[3 * t] + counts[3 * t + 1] + counts[3 * t + 2];
         const float* c = g.consts + slot;
         const float* w = g.weights + slot;
         const int16_t* col = g.cols + slot;
@@ -472,19 +486,20 @@ struct Kernel {
       if (padding(row)) continue;
       const int32_t* n = counts + 3 * row;
       vf h = {};
-      for (int set = 0; set < 3; ++set)
-        at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
-          for (int64_t k = 0; k < len; ++k) {
-            const vf x = load(pre_t + col[k * V] * V);
+      // The row's three sets in one walk (as the tile path: the same terms, the same order).
+      at.run(n[0] + n[1] + n[2], [&](const float* c, const int16_t* col, const float* w,
+                                     int64_t len) {
+        for (int64_t k = 0; k < len; ++k) {
+          const vf x = load(pre_t + col[k * V] * V);
 #ifdef HCCE_TEST_REORDER
-            // A deliberately broken variant for the tests: one product associated the other
-            // way in this path only, which the equality tests must catch.
-            h = fma(load(c + k * V), load(w + k * V) * x, h);
+          // A deliberately broken variant for the tests: one product associated the other
+          // way in this path only, which the equality tests must catch.
+          h = fma(load(c + k * V), load(w + k * V) * x, h);
 #else
-            h = fma(load(c + k * V) * load(w + k * V), x, h);
+          h = fma(load(c + k * V) * load(w + k * V), x, h);
 #endif
-          }
-        });
+        }
+      });
       store(hs + row * V, h);
     }
     for (int64_t row = 0; row < rows; ++row) {
