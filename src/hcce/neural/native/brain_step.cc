@@ -612,11 +612,16 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
   const int64_t groups = (batch + vector - 1) / vector;
 #pragma omp parallel num_threads(static_cast<int>(std::max<int64_t>(1, std::min(threads, groups))))
   {
-    // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V]
-    Scratch s{std::vector<float>((n_e_total + n_sens) * vector), std::vector<float>(max_pre),
-              std::vector<float>(std::max(max_region, max_pre * vector)),
-              std::vector<float>(max_tiles * vector * vector),
-              std::vector<int32_t>(n_counts * vector)};
+    // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V].
+    // Kept per thread from call to call (a closed loop calls this every step, with the same
+    // sizes): resized, not allocated and zeroed each time. Every value the kernel reads from
+    // scratch it wrote earlier in the same call, so what a buffer held before does not matter.
+    static thread_local Scratch s;
+    s.outputs.resize((n_e_total + n_sens) * vector);
+    s.pre.resize(max_pre);
+    s.xs.resize(std::max(max_region, max_pre * vector));
+    s.tile_vecs.resize(max_tiles * vector * vector);
+    s.counts.resize(n_counts * vector);
     Assembly lanes[16];
     // Assemblies differ in how many synapses are live: hand groups out one at a time.
 #pragma omp for schedule(dynamic, 1)
