@@ -2,7 +2,8 @@
 (or another benchmark that prints JSON) run alternately by both, the median ratio printed.
 
     python benchmarks/versus_commit.py 3689242              # closed loop, 3 pairs
-    python benchmarks/versus_commit.py HEAD~3 --pairs 5 --key epoch_seconds --lower-is-better
+    python benchmarks/versus_commit.py HEAD~3 --pairs 5 --key epoch_seconds --lower-is-better \
+        -- epoch --run runs/redesign-pm-t12 --chunks 4    # a real run's next epoch
 
 REV is checked out as a git worktree under ``.bench/REV`` (kept for the next call) and run with
 this checkout's interpreter and dependencies, its own ``src`` first on ``PYTHONPATH``: the two
@@ -55,8 +56,12 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=3, help="A/B pairs to run")
     parser.add_argument("--key", default="assembly_steps_per_s", help="JSON key to compare")
     parser.add_argument("--lower-is-better", action="store_true", help="e.g. for seconds")
-    parser.add_argument("bench_args", nargs="*", help="arguments for hcce bench (after --)")
-    opts = parser.parse_args()
+    # Everything after "--" goes to hcce bench as it is (argparse would read its options).
+    argv = sys.argv[1:]
+    cut = argv.index("--") if "--" in argv else len(argv)
+    parser.epilog = "Arguments after -- go to hcce bench, e.g. -- epoch --run RUN --chunks 4."
+    opts = parser.parse_args(argv[:cut])
+    opts.bench_args = argv[cut + 1 :]
     sides = {"this checkout": ROOT, opts.rev: worktree(opts.rev)}
     ratios = []
     for pair in range(opts.pairs):
