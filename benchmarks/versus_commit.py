@@ -51,7 +51,10 @@ def bench(tree: Path, args: list[str]) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="Arguments after -- go to hcce bench, e.g. -- epoch --run RUN --chunks 4.",
+    )
     parser.add_argument("rev", help="the commit to compare against (B)")
     parser.add_argument("--pairs", type=int, default=3, help="A/B pairs to run")
     parser.add_argument("--key", default="assembly_steps_per_s", help="JSON key to compare")
@@ -59,7 +62,6 @@ def main() -> None:
     # Everything after "--" goes to hcce bench as it is (argparse would read its options).
     argv = sys.argv[1:]
     cut = argv.index("--") if "--" in argv else len(argv)
-    parser.epilog = "Arguments after -- go to hcce bench, e.g. -- epoch --run RUN --chunks 4."
     opts = parser.parse_args(argv[:cut])
     opts.bench_args = argv[cut + 1 :]
     sides = {"this checkout": ROOT, opts.rev: worktree(opts.rev)}

@@ -204,7 +204,8 @@ struct Kernel {
     }
 #endif
     // The indices four at a time, one 64-bit load each split in registers: the forward pass
-    // is bound by its loads on Zen 1, and this takes 6 of its 20 load slots a vector slot
+    // is bound by its loads on Zen 1, and this leaves 12 of a vector slot's 18 (8 indices,
+    // 8 values, the constant and the weight)
     // (kernel alone, one thread, B = 16: 4.15 -> 3.79 us an assembly-step without learning;
     // docs/performance.md, 2026-12-22). The same values.
     static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "index words are split low first");
@@ -363,26 +364,24 @@ struct Kernel {
     const float* set_par = g.consts + ag.c_off;
     const float* pop_par = set_par + 6 * kSetParams;
     const int32_t* counts = g.counts + 3 * ag.tile_off;
-    int64_t slot = ag.w_off;  // start of the next tile and set's slots in consts, cols, weights
+    int64_t slot = ag.w_off;  // start of the next tile's slots in consts, cols, weights
     for (int64_t t = 0; t < tiles; ++t) {
-      vf h = {};
       // The tile's three sets lie one after the other: one loop over all their slots sums
       // the same terms in the same order as a loop per set, with one loop exit (a branch
       // the core mispredicts) a tile instead of three (on Zen 1: kernel alone, B = 16,
       // 7.4 -> 6.8 us an assembly-step; docs/performance.md, 2026-12-22).
-      {
-        const int64_t n = counts[3 * t] + counts[3 * t + 1] + counts[3 * t + 2];
-        const float* c = g.consts + slot;
-        const float* w = g.weights + slot;
-        const int16_t* col = g.cols + slot;
-        float* x_out = xs + (slot - ag.w_off);
-        for (int64_t k = 0; k < n; ++k) {
-          const vf x = gather(pre, col + k * V);
-          store(x_out + k * V, x);
-          h = fma(load(c + k * V) * load(w + k * V), x, h);
-        }
-        slot += n * V;
+      const int64_t n = counts[3 * t] + counts[3 * t + 1] + counts[3 * t + 2];
+      const float* c = g.consts + slot;
+      const float* w = g.weights + slot;
+      const int16_t* col = g.cols + slot;
+      float* x_out = xs + (slot - ag.w_off);
+      vf h = {};
+      for (int64_t k = 0; k < n; ++k) {
+        const vf x = gather(pre, col + k * V);
+        store(x_out + k * V, x);
+        h = fma(load(c + k * V) * load(w + k * V), x, h);
       }
+      slot += n * V;
       store(hs + t * V, h);
     }
     float* act = g.acts + ag.act_off;
