@@ -331,19 +331,59 @@ struct Kernel {
   }
 
   // Agent ag's presynaptic vector at t (links, own E outputs, own I), block by block:
-  // copy(j, src, n) puts src[0..n) at presynaptic indices j..j+n.
+  // copy(j, from, off, n) puts n values at presynaptic indices j..j+n, taken at `off` of the
+  // link sources' outputs (from = 0) or of the agent's own I activations (from = 1).
   template <class Copy>
-  static inline void presynaptic(const Assembly& g, const Agent& ag, const float* outputs,
-                                 ffi::Span<const int64_t> link_meta, Copy copy) {
+  static inline void presynaptic(const Agent& ag, ffi::Span<const int64_t> link_meta, Copy copy) {
     int64_t j = 0;
     for (int64_t k = 0; k < ag.n_links; ++k) {
       const int64_t off = link_meta[2 * (ag.link_start + k)];
       const int64_t size = link_meta[2 * (ag.link_start + k) + 1];
-      copy(j, outputs + off, size);
+      copy(j, 0, off, size);
       j += size;
     }
-    copy(j, outputs + ag.out_off, ag.n_e);
-    copy(j + ag.n_e, g.acts + ag.act_off + (ag.n_e + V - 1) / V * V, ag.n_i);
+    copy(j, 0, ag.out_off, ag.n_e);
+    copy(j + ag.n_e, 1, 0, ag.n_i);
+  }
+  // Where an assembly's own I activations of agent ag start (after its E rows' whole tiles).
+  static inline const float* own_i(const Assembly& g, const Agent& ag) {
+    return g.acts + ag.act_off + (ag.n_e + V - 1) / V * V;
+  }
+
+  // n values of V sources, lane-minor: dst[q V + l] = src[l][q]. With 8 lanes on AVX, eight
+  // values of eight lanes at a time by an 8 x 8 transpose in registers instead of 64 scalar
+  // loads and stores (the same values; the group path's kernel alone on a real stage-2
+  // epoch's assemblies, B = 16, one thread: 1.04-1.05x, docs/performance.md, 2026-12-22).
+  static inline void transpose_copy(const float* const* src, int64_t n, float* dst) {
+    int64_t q = 0;
+#if defined(__AVX2__)
+    if constexpr (V == 8) {
+      for (; q + 8 <= n; q += 8) {
+        __m256 r[8];
+        for (int l = 0; l < 8; ++l) r[l] = _mm256_loadu_ps(src[l] + q);
+        const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        const __m256 t2 = _mm256_unpacklo_ps(r[2], r[3]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        const __m256 t4 = _mm256_unpacklo_ps(r[4], r[5]), t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        const __m256 t6 = _mm256_unpacklo_ps(r[6], r[7]), t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        const __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+        const __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+        const __m256 u4 = _mm256_shuffle_ps(t4, t6, 0x44), u5 = _mm256_shuffle_ps(t4, t6, 0xEE);
+        const __m256 u6 = _mm256_shuffle_ps(t5, t7, 0x44), u7 = _mm256_shuffle_ps(t5, t7, 0xEE);
+        // Column i of the 8 x 8 block: value q + i of every lane.
+        float* d = dst + q * 8;
+        _mm256_storeu_ps(d, _mm256_permute2f128_ps(u0, u4, 0x20));
+        _mm256_storeu_ps(d + 8, _mm256_permute2f128_ps(u1, u5, 0x20));
+        _mm256_storeu_ps(d + 16, _mm256_permute2f128_ps(u2, u6, 0x20));
+        _mm256_storeu_ps(d + 24, _mm256_permute2f128_ps(u3, u7, 0x20));
+        _mm256_storeu_ps(d + 32, _mm256_permute2f128_ps(u0, u4, 0x31));
+        _mm256_storeu_ps(d + 40, _mm256_permute2f128_ps(u1, u5, 0x31));
+        _mm256_storeu_ps(d + 48, _mm256_permute2f128_ps(u2, u6, 0x31));
+        _mm256_storeu_ps(d + 56, _mm256_permute2f128_ps(u3, u7, 0x31));
+      }
+    }
+#endif
+    for (; q < n; ++q)
+      for (int l = 0; l < V; ++l) dst[q * V + l] = src[l][q];
   }
 
   // Tile path: one agent of one assembly, its rows in tiles of V (one row per lane), in three
@@ -357,8 +397,8 @@ struct Kernel {
     float* xs = s.xs.data();  // the gathered presynaptic values, at the slots' packed offsets
     float* hs = s.tile_vecs.data();  // per tile: its drive, then its activation (V floats)
     // Presynaptic vector at t, copied before this agent's activations are overwritten.
-    presynaptic(g, ag, outputs, link_meta, [pre](int64_t j, const float* src, int64_t n) {
-      std::memcpy(pre + j, src, sizeof(float) * n);
+    presynaptic(ag, link_meta, [&](int64_t j, int from, int64_t off, int64_t n) {
+      std::memcpy(pre + j, (from == 0 ? outputs : own_i(g, ag)) + off, sizeof(float) * n);
     });
     const int64_t tiles_e = (ag.n_e + V - 1) / V, tiles = tiles_e + (ag.n_i + V - 1) / V;
     const float* set_par = g.consts + ag.c_off;
@@ -441,16 +481,28 @@ struct Kernel {
         n -= len;
       }
     }
+    // body(consts, cols, weights) at the next n slots where they lie in one region (then
+    // true, and the cursor moves past them); false (and nothing done) where they do not.
+    template <class Body>
+    inline bool run_within(int64_t n, Body&& body) {
+      if (n <= 0) return false;
+      if (off == per_lane) ++lane, off = 0;
+      if (off + n > per_lane) return false;
+      const int64_t at = w_off + off * V;
+      body(lanes[lane].consts + at, lanes[lane].cols + at, lanes[lane].weights + at);
+      off += n;
+      return true;
+    }
   };
 
   static void agent_group(const Assembly* lanes, const Agent& ag, float* const* outputs,
                           ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
-    float* pre_t = s.xs.data();  // [n_pre][V]
-    for (int l = 0; l < V; ++l)
-      presynaptic(lanes[l], ag, outputs[l], link_meta,
-                  [pre_t, l](int64_t j, const float* src, int64_t n) {
-                    for (int64_t q = 0; q < n; ++q) pre_t[(j + q) * V + l] = src[q];
-                  });
+    float* pre_t = s.xs.data();  // [n_pre][V]: presynaptic value j of lane l at j V + l
+    presynaptic(ag, link_meta, [&](int64_t j, int from, int64_t off, int64_t n) {
+      const float* src[V];
+      for (int l = 0; l < V; ++l) src[l] = (from == 0 ? outputs[l] : own_i(lanes[l], ag)) + off;
+      transpose_copy(src, n, pre_t + j * V);
+    });
     const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
     const int64_t tiles = (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
     const int64_t rows_e = (ag.n_e + V - 1) / V * V, rows = tiles * V;
@@ -481,26 +533,61 @@ struct Kernel {
     Cursor at = agent_start;
     // A padding row (no synapses) only fills a tile: its activation is never read.
     auto padding = [&](int64_t row) { return row >= (row < rows_e ? ag.n_e : rows_e + ag.n_i); };
+    // A row's drive sums its terms in slot order, one dependent FMA after another, and a row
+    // has few slots (~10): the core waits on that chain. So two rows' drives are summed side
+    // by side, each in its own order (the same numbers; the group path's kernel alone on a
+    // real stage-2 epoch's assemblies, B = 16, one thread: 1.08x without learning, 1.05-1.07x
+    // with it, docs/performance.md, 2026-12-22).
+    auto term = [pre_t](const float* c, const int16_t* col, const float* w, int64_t k, vf h) {
+      const vf x = load(pre_t + col[k * V] * V);
+#ifdef HCCE_TEST_REORDER
+      // A deliberately broken variant for the tests: one product associated the other way
+      // in this path only, which the equality tests must catch.
+      return fma(load(c + k * V), load(w + k * V) * x, h);
+#else
+      return fma(load(c + k * V) * load(w + k * V), x, h);
+#endif
+    };
+    auto drive = [&](int64_t m) {  // the row's three sets in one walk, as the tile path
+      vf h = {};
+      at.run(m, [&](const float* c, const int16_t* col, const float* w, int64_t len) {
+        for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
+      });
+      return h;
+    };
+    auto slots_of = [counts](int64_t row) {
+      const int32_t* n = counts + 3 * row;
+      return static_cast<int64_t>(n[0]) + n[1] + n[2];
+    };
+    int64_t waiting = -1;  // a row waiting for a second one
     for (int64_t row = 0; row < rows; ++row) {
       if (padding(row)) continue;
-      const int32_t* n = counts + 3 * row;
-      vf h = {};
-      // The row's three sets in one walk (as the tile path: the same terms, the same order).
-      at.run(n[0] + n[1] + n[2], [&](const float* c, const int16_t* col, const float* w,
-                                     int64_t len) {
-        for (int64_t k = 0; k < len; ++k) {
-          const vf x = load(pre_t + col[k * V] * V);
-#ifdef HCCE_TEST_REORDER
-          // A deliberately broken variant for the tests: one product associated the other
-          // way in this path only, which the equality tests must catch.
-          h = fma(load(c + k * V), load(w + k * V) * x, h);
-#else
-          h = fma(load(c + k * V) * load(w + k * V), x, h);
-#endif
-        }
-      });
-      store(hs + row * V, h);
+      if (waiting < 0) {
+        waiting = row;
+        continue;
+      }
+      const int64_t r1 = waiting, m1 = slots_of(r1), m2 = slots_of(row);
+      waiting = -1;
+      vf h1 = {}, h2 = {};
+      if (!at.run_within(m1 + m2, [&](const float* c, const int16_t* col, const float* w) {
+            const float* c2 = c + m1 * V;
+            const int16_t* col2 = col + m1 * V;
+            const float* w2 = w + m1 * V;
+            const int64_t both = std::min(m1, m2);
+            for (int64_t k = 0; k < both; ++k) {
+              h1 = term(c, col, w, k, h1);
+              h2 = term(c2, col2, w2, k, h2);
+            }
+            for (int64_t k = both; k < m1; ++k) h1 = term(c, col, w, k, h1);
+            for (int64_t k = both; k < m2; ++k) h2 = term(c2, col2, w2, k, h2);
+          })) {
+        h1 = drive(m1);
+        h2 = drive(m2);
+      }
+      store(hs + r1 * V, h1);
+      store(hs + row * V, h2);
     }
+    if (waiting >= 0) store(hs + waiting * V, drive(slots_of(waiting)));
     for (int64_t row = 0; row < rows; ++row) {
       if (padding(row)) continue;
       const int tgt = row < rows_e ? 0 : 1;
