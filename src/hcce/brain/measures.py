@@ -40,6 +40,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from hcce.neural.ordered import ordered_sum
 from hcce.world.config import WorldConfig
 from hcce.world.protocol import BOTH, DELAY, LEFT, NO_CHOICE, PARKED, RESPONSE, REWARD, RIGHT
 
@@ -336,11 +337,12 @@ def pattern_measure(sums: jax.Array, counts: jax.Array, eps: float = 1e-6) -> ja
     n = sums.shape[-1]
     occurred = jnp.all(counts > 0, axis=-1)
     p = sums / jnp.maximum(counts, 1)[..., None].astype(sums.dtype)  # p^u, p^v
-    m = jnp.mean(p, axis=-1)
-    v = jnp.mean((p - m[..., None]) ** 2, axis=-1)  # population variance over neurons
-    contrast = jnp.sum(v / jnp.maximum(m, eps), axis=-1)
+    # Ordered sums, not jnp.mean/sum: the same bits in every batch shape (hcce.neural.ordered).
+    m = ordered_sum(p) / n
+    v = ordered_sum((p - m[..., None]) ** 2) / n  # population variance over neurons
+    contrast = ordered_sum(v / jnp.maximum(m, eps))
     d = p[..., 0, :] - p[..., 1, :]
-    split = jnp.minimum(jnp.sum(jnp.maximum(d, 0.0), -1), jnp.sum(jnp.maximum(-d, 0.0), -1))
+    split = jnp.minimum(ordered_sum(jnp.maximum(d, 0.0)), ordered_sum(jnp.maximum(-d, 0.0)))
     return jnp.where(occurred, contrast * split / (n / 2), 0.0)
 
 
@@ -358,8 +360,8 @@ def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Arr
     cfg = acc.config
     side = _counted_side(acc.pair_correct_side, acc.pair_cue_side)  # eq. (3)
     best = float(cfg.trials * cfg.reward_steps)
-    r_left = jnp.sum(jnp.where(side == LEFT, acc.pair_reward, 0.0), -1) / best
-    r_right = jnp.sum(jnp.where(side == RIGHT, acc.pair_reward, 0.0), -1) / best
+    r_left = ordered_sum(jnp.where(side == LEFT, acc.pair_reward, 0.0)) / best
+    r_right = ordered_sum(jnp.where(side == RIGHT, acc.pair_reward, 0.0)) / best
     bump_rate = jnp.clip(acc.bumps.astype(jnp.float32) / cfg.lifetime_steps, 0.0, 1.0)
     rewarded = acc.pair_rewarded
     out = {
@@ -367,10 +369,10 @@ def finalize(acc: Acc, config: MeasureConfig | None = None) -> dict[str, jax.Arr
         "R_left": r_left,
         "R_right": r_right,
         "bumps": acc.bumps,
-        "progress": jnp.mean(acc.pair_progress, -1),
+        "progress": ordered_sum(acc.pair_progress) / cfg.n_pairs,
         "lean": 0.5
         + 0.5 * jnp.clip(acc.lean_sum / jnp.maximum(acc.lean_steps, 1).astype(jnp.float32), -1, 1),
-        "correct_pairs": jnp.mean(rewarded.astype(jnp.float32), -1),
+        "correct_pairs": ordered_sum(rewarded.astype(jnp.float32)) / cfg.n_pairs,
         "trial_correct": jnp.all(rewarded.reshape(*rewarded.shape[:-1], cfg.trials, 2), -1),
         "pair_choice": acc.pair_choice,
         "pair_rewarded": rewarded,

@@ -88,6 +88,9 @@ class RolloutConfig:
 # stage-2 model) should stay in a core's L2 from one step to the next: measured on one pinned
 # core of the AVX-512 Xeon (docs/performance.md, 2026-12-17, 0efba3d), an assembly-step took
 # 4.5 / 4.2 / 4.4 / 5.1 / 5.7 / 5.6 us at 8 / 16 / 24 / 32 / 64 / 128 assemblies per scan.
+# Re-measured 2026-12-22 on the AMD EPYC, the whole closed loop on a real stage-2 epoch's
+# assemblies, two devices of one thread: 166k / 147k / 103k assembly-steps/s in scans of
+# 16 / 32 / 64. Results do not depend on the size (hcce.neural.ordered).
 # A multiple of the kernel's vector width, so its groups (and group-path choices) are unchanged.
 NATIVE_SUB_BATCH = 16
 

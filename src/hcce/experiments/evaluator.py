@@ -152,8 +152,9 @@ class Evaluator:
     def chunk_size(self) -> int:
         """Assemblies per evaluation call on the device this evaluator runs on
         (:func:`evaluation_chunk` with half its memory as the budget): the same on every
-        device of one kind, so a run resumed on one keeps its chunk shape (XLA's reductions
-        may differ in the last bits between shapes)."""
+        device of one kind, so a run resumed on one keeps its chunk shape (the JAX brain
+        step's products may differ in the last bits between shapes; the native closed loop's
+        sums have a fixed order, hcce.neural.ordered)."""
         return evaluation_chunk(self, device_memory_budget())
 
     def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:

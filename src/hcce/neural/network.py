@@ -23,6 +23,7 @@ import numpy as np
 
 from hcce.neural.genome import SYNAPSE_SETS
 from hcce.neural.geometry import grid_positions
+from hcce.neural.ordered import ordered_matvec
 from hcce.neural.params import AgentParams, NetworkParams
 from hcce.neural.rules import dw_from_coefficients
 from hcce.neural.spec import NetworkSpec
@@ -153,9 +154,10 @@ def motor_from_activity(spec: NetworkSpec, a_e: jax.Array) -> jax.Array:
     """
     groups = readout_weights(spec)
     v_max = spec.config.v_max
+    # Ordered sums, not a matrix product: the same bits at every batch size (hcce.neural.ordered).
     if spec.config.readout == "push_pull":
-        return v_max * a_e @ jnp.asarray(groups[:, 0] - groups[:, 1], a_e.dtype).T
-    return v_max * (2 * a_e @ jnp.asarray(groups[:, 2], a_e.dtype).T - 1)
+        return ordered_matvec(v_max * a_e, groups[:, 0] - groups[:, 1])
+    return v_max * (ordered_matvec(2 * a_e, groups[:, 2]) - 1)
 
 
 def motor_from_motor_agent(spec: NetworkSpec, a_e: jax.Array, lesion=None) -> jax.Array:
