@@ -35,13 +35,13 @@ def test_ordered_sum_and_matvec_add_left_to_right(rows: int) -> None:
 def test_motor_read_out_and_pattern_measure_do_not_depend_on_the_batch_size() -> None:
     spec = resolve_experiment("redesign-pm-t12").model
     rng = np.random.default_rng(0)
-    n_e = readout_weights(spec).shape[-1]
-    a = rng.random((512, n_e), dtype=np.float32)
+    weights = readout_weights(spec)
+    a = rng.random((512, weights.shape[-1]), dtype=np.float32)
     motor = jax.jit(lambda x: motor_from_activity(spec, x))
     whole = np.asarray(motor(a))
     parts = np.concatenate([np.asarray(motor(a[i : i + 16])) for i in range(0, 512, 16)])
     np.testing.assert_array_equal(whole, parts)
-    want = spec.config.v_max * a @ (readout_weights(spec)[:, 0] - readout_weights(spec)[:, 1]).T
+    want = spec.config.v_max * a @ (weights[:, 0] - weights[:, 1]).T
     np.testing.assert_allclose(whole, want, rtol=1e-5, atol=1e-7)
 
     sums = rng.random((256, 2, 36), dtype=np.float32) * 50
