@@ -3,12 +3,14 @@ are those of docs/coevo.md."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 
 from hcce import coevo
-from hcce.coevo import keys
+from hcce.coevo import assembly, keys
 from hcce.coevo.engine import species_stats
 from hcce.coevo.toys import separable_evaluator, separable_targets
 from hcce.experiments.loop import evolve
@@ -224,3 +226,54 @@ def test_declaration_order_changes_nothing() -> None:
     assert la == lb
     for name in sa.populations:
         np.testing.assert_array_equal(sa.populations[name], sb.populations[name])
+
+
+def test_distinct_genomes_against_a_plain_dict() -> None:
+    """Oracle: a dict from each row's bytes to the first row that had them."""
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 3, size=(40, 2)).astype(np.float32)  # many repeats
+    b = rng.integers(0, 2, size=(40, 1)).astype(np.float64)
+    a[5] = [-0.0, 1.0]
+    a[6] = [0.0, 1.0]  # equal to row 5 by value, not by bytes: kept apart
+    b[5] = b[6] = 0.0
+    keep, expand = assembly.distinct_genomes({"B": b, "A": a})
+    first: dict[bytes, int] = {}
+    for r in range(40):
+        first.setdefault(a[r].tobytes() + b[r].tobytes(), r)
+    assert keep.tolist() == sorted(first.values())  # first appearances, in batch order
+    for r in range(40):
+        assert keep[expand[r]] == first[a[r].tobytes() + b[r].tobytes()]
+    assert expand[5] != expand[6]
+
+
+def test_identical_genomes_of_distinct_ids_are_evaluated_once() -> None:
+    """Individuals of one species with the same genome: assemblies that differ only there
+    are one evaluation, and every fitness and log entry is what evaluating each
+    ID-distinct assembly on its own gives."""
+    engine = coevo.make_engine(toy_species(n_ps=12, n_cg=10, n_top=9))
+    state = coevo.init(engine, 5)
+    pops = dict(state.populations)
+    clones = np.array(pops["A"])
+    clones[1:] = clones[0]  # every A is a copy of A0: its coverage rows are one genome
+    state = dataclasses.replace(state, populations={**pops, "A": clones})
+    calls: list[int] = []
+    inner = separable_evaluator(separable_targets(DIMS, 1))
+
+    def evaluate(batch, key):
+        calls.append(len(batch["A"]))
+        return inner(batch, key)
+
+    asked = coevo.ask(engine, state)
+    assert asked.size < asked.assemblies.n_unique  # the clones did merge assemblies
+    new, log = coevo.tell(engine, state, asked, evaluate(asked.batch, asked.key))
+    assert calls == [asked.size] and log["n_evaluations"] == asked.size
+    h = engine.hierarchy
+    everyone = assembly.batch(h, asked.populations, asked.assemblies.unique)
+    plain = dataclasses.replace(asked, batch=everyone, expand=np.arange(asked.assemblies.n_unique))
+    ref, ref_log = coevo.tell(engine, state, plain, inner(everyone, asked.key))
+    assert {k: v for k, v in log.items() if k != "n_evaluations"} == {
+        k: v for k, v in ref_log.items() if k != "n_evaluations"
+    }
+    for name in ref.fitness:
+        np.testing.assert_array_equal(new.fitness[name], ref.fitness[name])
+        np.testing.assert_array_equal(new.secondary[name], ref.secondary[name])

@@ -18,6 +18,10 @@ from a base assembly with the individual's subtree substituted:
 
 Identical assemblies -- the same (species, ID) for every PS species -- are evaluated once;
 rows keep their own credit, so each membership gets the fitness of its distinct assembly.
+Distinct IDs can still carry identical genomes (a clone kept unchanged by variation, a frozen
+species' copies): :func:`distinct_genomes` finds assemblies whose every genome is the same,
+byte for byte, so that those too are evaluated once. That is exact because an evaluation's
+measures depend on its genomes and the epoch's key only, not on IDs or batch positions.
 """
 
 from __future__ import annotations
@@ -111,3 +115,22 @@ def build(
 def batch(h: Hierarchy, pops: Sequence[np.ndarray], ps_ids: np.ndarray) -> dict[str, np.ndarray]:
     """The evaluator's input: PS species name -> genomes ``[K, d]`` of the given PS IDs."""
     return {h.specs[s].name: pops[s][ps_ids[:, j]] for j, s in enumerate(h.ps.tolist())}
+
+
+def distinct_genomes(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``batch`` whose genomes are identical byte for byte, found once.
+
+    Returns ``keep`` (``[U]``, the first row of each distinct content, in batch order: the
+    sorted-ID order that puts related assemblies side by side stays) and ``expand`` (``[K]``,
+    each row's index into ``keep``), so ``batch[n][keep][expand] == batch[n]``. Bytes, not
+    values: ``-0.0`` and ``0.0`` (or two NaNs) count as different, never merged wrongly.
+    """
+    names = sorted(batch)
+    k = len(batch[names[0]])
+    raw = np.concatenate(
+        [np.ascontiguousarray(batch[n]).reshape(k, -1).view(np.uint8) for n in names], axis=1
+    )
+    first: dict[bytes, int] = {}  # a row's bytes -> its index in keep (dict keys compare bytes)
+    expand = np.array([first.setdefault(row.tobytes(), len(first)) for row in raw], np.int64)
+    _, keep = np.unique(expand, return_index=True)  # contents are numbered as first seen
+    return keep.astype(np.int64), expand

@@ -5,9 +5,9 @@ One epoch ``e`` (``state.epoch == e`` before it):
 
 1. ``ask``: if ``e > 0``, every evolving species takes one evolutionary step from the fitness
    of epoch ``e - 1`` (operators stream of epoch ``e``; :mod:`.operators`); every top-CG
-   individual resolves to an assembly, plus coverage (:mod:`.assembly`); the distinct
-   assemblies are the batch to evaluate, all with the epoch's evaluation key (common random
-   numbers), optionally in fixed-size chunks;
+   individual resolves to an assembly, plus coverage (:mod:`.assembly`); the assemblies of
+   distinct genomes are the batch to evaluate, all with the epoch's evaluation key (common
+   random numbers), optionally in fixed-size chunks;
 2. whoever drives the loop evaluates them (:func:`evaluate_batch`, or a distributed backend);
 3. ``tell``: eq. (2) then eq. (1) give each individual its fitness (:mod:`.fitness`); the best
    assembly (by the top species' expression) is kept for next epoch's coverage, and
@@ -164,20 +164,23 @@ def species_stats(
 @dataclass(frozen=True, eq=False)
 class Asked:
     """What epoch ``epoch`` asks to have evaluated: the populations after variation, their
-    assemblies, the distinct assemblies as one batch (member -> genomes), and the key and
-    chunk size to evaluate them with."""
+    assemblies, the assemblies of distinct genomes as one batch (member -> genomes), and the
+    key and chunk size to evaluate them with. ``expand[k]`` is the batch row of distinct
+    assembly ``k`` (``assemblies.unique[k]``): assemblies of distinct IDs whose genomes are
+    all identical share one row (:func:`~hcce.coevo.assembly.distinct_genomes`)."""
 
     epoch: int
     populations: list[np.ndarray]
     assemblies: assembly.Assemblies
     batch: Batch
+    expand: np.ndarray
     key: jax.Array
     chunk_size: int | None
 
     @property
     def size(self) -> int:
-        """Distinct assemblies to evaluate."""
-        return self.assemblies.n_unique
+        """Assemblies to evaluate: rows of ``batch``."""
+        return len(next(iter(self.batch.values())))
 
 
 def ask(engine: Engine, state: EcoState) -> Asked:
@@ -201,11 +204,14 @@ def ask(engine: Engine, state: EcoState) -> Asked:
     cov_words = keys.stream_words(seed, e, keys.STREAM_COVERAGE) if cfg.coverage != "none" else ()
     best_prev = state.best_assembly if np.all(state.best_assembly >= 0) else None
     asm = assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
+    genomes = assembly.batch(h, pops, asm.unique)
+    keep, expand = assembly.distinct_genomes(genomes)
     return Asked(
         epoch=e,
         populations=pops,
         assemblies=asm,
-        batch=assembly.batch(h, pops, asm.unique),
+        batch={name: g[keep] for name, g in genomes.items()},
+        expand=expand,
         key=keys.evaluation_key(seed, e),
         chunk_size=cfg.chunk_size,
     )
@@ -214,13 +220,14 @@ def ask(engine: Engine, state: EcoState) -> Asked:
 def tell(
     engine: Engine, state: EcoState, asked: Asked, measures: Mapping[str, Mapping[str, object]]
 ) -> tuple[EcoState, dict]:
-    """The measures of ``asked.batch`` (task -> measure -> one value per distinct assembly)
-    in; the next state and the epoch's log (plain, JSON-able) out."""
+    """The measures of ``asked.batch`` (task -> measure -> one value per row) in; the next
+    state and the epoch's log (plain, JSON-able; ``n_evaluations`` counts the rows) out."""
     h, seed, e = engine.hierarchy, state.seed, state.epoch
     if asked.epoch != e:
         raise EvaluationError(f"tell: asked for epoch {asked.epoch}, the state is at epoch {e}")
     pops, asm = asked.populations, asked.assemblies
-    measures = _check_measures(measures, asm.n_unique)
+    measures = _check_measures(measures, asked.size)
+    measures = {t: {m: v[asked.expand] for m, v in ms.items()} for t, ms in measures.items()}
     per_task: list[np.ndarray] = []
     fitness, secondary = assign(h, asm, measures, per_task)
 
@@ -240,7 +247,7 @@ def tell(
         "epoch": e,
         "n_assemblies": asm.n_top,
         "n_coverage": asm.n_rows - asm.n_top,
-        "n_evaluations": asm.n_unique,
+        "n_evaluations": asked.size,
         "best_score": float(score[k]),
         "best_assembly": {n: int(i) for n, i in zip(h.names, asm.ids[row], strict=True)},
         "best_measures": {t: {m: float(v[k]) for m, v in ms.items()} for t, ms in measures.items()},
