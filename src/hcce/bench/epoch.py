@@ -1,6 +1,6 @@
 """Benchmark of an actual epoch (``hcce bench epoch --run DIR``, model.md §9): the assemblies the
 run's next epoch evaluates (rebuilt from its newest checkpoint exactly as ``hcce run`` builds
-them: variation, coverage, unique assemblies), evaluated chunk by chunk as an epoch evaluates
+them: variation, coverage, distinct networks), evaluated chunk by chunk as an epoch evaluates
 them, with the native kernel's group path on and off, side by side in one process.
 
 Random genomes (``hcce bench``) share nothing; an evolution's batch shares a lot: frozen
@@ -16,6 +16,7 @@ timed (and a run of the experiment's epochs at that epoch's size).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import sys
@@ -34,6 +35,7 @@ def next_epoch(run_dir: Path, quick: bool):
     """The run's experiment (with its world shortened when ``quick``), the next epoch's
     genomes ``{PS name: [K, d]}``, its evaluation key and epoch number."""
     from hcce import coevo, store
+    from hcce.experiments.evaluator import distinct_networks
     from hcce.experiments.runner import prepare, resolve_experiment, resolve_sources
     from hcce.store.ecosystem import load_state
 
@@ -44,7 +46,7 @@ def next_epoch(run_dir: Path, quick: bool):
     state = load_state(run, engine)
     if state is None:
         raise HcceError(f"{run_dir}: the run has no checkpoint yet; nothing to benchmark")
-    asked = coevo.ask(engine, state)
+    asked = coevo.ask(engine, state, functools.partial(distinct_networks, exp.model))
     if quick:
         world = dataclasses.replace(exp.world, trials=1, pair_steps=50)
         exp = dataclasses.replace(exp, world=world)

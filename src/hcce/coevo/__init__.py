@@ -42,6 +42,7 @@ per fresh lifetime, with a key no epoch used (:mod:`.keys`).
 from .champion import Champion, select_champion
 from .engine import (
     Asked,
+    Distinct,
     Engine,
     Evaluate,
     ask,
@@ -71,6 +72,7 @@ __all__ = [
     "Champion",
     "CheckpointError",
     "CoevoError",
+    "Distinct",
     "EcoState",
     "Engine",
     "EngineConfig",

@@ -21,7 +21,9 @@ rows keep their own credit, so each membership gets the fitness of its distinct 
 Distinct IDs can still carry identical genomes (a clone kept unchanged by variation, a frozen
 species' copies): :func:`distinct_genomes` finds assemblies whose every genome is the same,
 byte for byte, so that those too are evaluated once. That is exact because an evaluation's
-measures depend on its genomes and the epoch's key only, not on IDs or batch positions.
+measures depend on its genomes and the epoch's key only, not on IDs or batch positions. An
+evaluator may know more sameness (distinct genomes that decode to one network): ``ask``
+takes its ``distinct`` too.
 """
 
 from __future__ import annotations
@@ -117,20 +119,24 @@ def batch(h: Hierarchy, pops: Sequence[np.ndarray], ps_ids: np.ndarray) -> dict[
     return {h.specs[s].name: pops[s][ps_ids[:, j]] for j, s in enumerate(h.ps.tolist())}
 
 
-def distinct_genomes(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of ``batch`` whose genomes are identical byte for byte, found once.
+def distinct_rows(contents: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """``keep`` (``[U]``: the first row of each distinct content, in row order) and ``expand``
+    (``[K]``: each row's index into ``keep``) of ``K`` rows given as bytes."""
+    first: dict[bytes, int] = {}  # a content -> its index in keep, numbered as first seen
+    expand = np.array([first.setdefault(c, len(first)) for c in contents], np.int64)
+    _, keep = np.unique(expand, return_index=True)
+    return keep.astype(np.int64), expand
 
-    Returns ``keep`` (``[U]``, the first row of each distinct content, in batch order: the
-    sorted-ID order that puts related assemblies side by side stays) and ``expand`` (``[K]``,
-    each row's index into ``keep``), so ``batch[n][keep][expand] == batch[n]``. Bytes, not
-    values: ``-0.0`` and ``0.0`` (or two NaNs) count as different, never merged wrongly.
+
+def distinct_genomes(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`distinct_rows` of ``batch``'s assemblies by their genomes' bytes, so that
+    ``batch[n][keep][expand] == batch[n]``. The first row of each stays in batch order (the
+    sorted-ID order that puts related assemblies side by side). Bytes, not values: ``-0.0``
+    and ``0.0`` (or two NaNs) count as different, never merged wrongly.
     """
     names = sorted(batch)
     k = len(batch[names[0]])
     raw = np.concatenate(
         [np.ascontiguousarray(batch[n]).reshape(k, -1).view(np.uint8) for n in names], axis=1
     )
-    first: dict[bytes, int] = {}  # a row's bytes -> its index in keep (dict keys compare bytes)
-    expand = np.array([first.setdefault(row.tobytes(), len(first)) for row in raw], np.int64)
-    _, keep = np.unique(expand, return_index=True)  # contents are numbered as first seen
-    return keep.astype(np.int64), expand
+    return distinct_rows([row.tobytes() for row in raw])

@@ -38,6 +38,7 @@ from .state import EcoState, initial_state
 Batch = dict[str, np.ndarray]
 MeasureTable = dict[str, dict[str, np.ndarray]]
 Evaluate = Callable[[Batch, jax.Array], Mapping[str, Mapping[str, np.ndarray]]]
+Distinct = Callable[[Batch], tuple[np.ndarray, np.ndarray]]  # batch -> (keep, expand)
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,8 +184,13 @@ class Asked:
         return len(next(iter(self.batch.values())))
 
 
-def ask(engine: Engine, state: EcoState) -> Asked:
-    """Vary and assemble epoch ``state.epoch``: what :func:`tell` needs measures of."""
+def ask(engine: Engine, state: EcoState, distinct: Distinct | None = None) -> Asked:
+    """Vary and assemble epoch ``state.epoch``: what :func:`tell` needs measures of.
+
+    Assemblies of identical genomes are one row of the batch; ``distinct(batch) -> (keep,
+    expand)`` (:func:`~hcce.coevo.assembly.distinct_rows`' contract), where given, merges
+    the rows its evaluator would give the same measures (e.g. distinct genomes that decode
+    to one network)."""
     h, cfg, e, seed = engine.hierarchy, engine.config, state.epoch, state.seed
     pops = [np.asarray(state.populations[n]) for n in h.names]
     if e > 0:
@@ -206,6 +212,9 @@ def ask(engine: Engine, state: EcoState) -> Asked:
     asm = assembly.build(h, pops, cfg.coverage, best_prev, cov_words)
     genomes = assembly.batch(h, pops, asm.unique)
     keep, expand = assembly.distinct_genomes(genomes)
+    if distinct is not None:
+        keep_more, expand_more = distinct({name: g[keep] for name, g in genomes.items()})
+        keep, expand = keep[keep_more], expand_more[expand]
     return Asked(
         epoch=e,
         populations=pops,

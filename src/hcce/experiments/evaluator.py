@@ -18,6 +18,7 @@ wrong) on the whole task by luck, and selection cannot see whether it can switch
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ from hcce.brain.rollout import (
     device_memory_budget,
     run_lifetimes,
 )
+from hcce.coevo.assembly import distinct_rows
 from hcce.coevo.keys import lifetime_keys
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
@@ -74,6 +76,38 @@ def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):
     if reps == 1:
         return params
     return jax.tree.map(lambda x: np.tile(np.asarray(x), (reps,) + (1,) * (np.ndim(x) - 1)), params)
+
+
+def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -> list[bytes]:
+    """Per assembly, a BLAKE2b-256 digest of its decoded network: every leaf of
+    :func:`~hcce.neural.params.build_params` in float64 on the host, of which the rollout's
+    only input from a genome (the same leaves cast to float32) is a function; decoded
+    ``rows`` assemblies at a time to bound memory. Distinct genomes often decode to one
+    network: a radius gene that moves without crossing a grid distance, a rule gene inside
+    its bin, a link terminal off the plane wherever it lies."""
+    k = next(iter(genomes.values())).shape[0]
+    out = []
+    for start in range(0, k, rows):
+        part = {name: g[start : start + rows] for name, g in genomes.items()}
+        params = build_params(model, part, dtype=np.float64, host=True)
+        leaves = jax.tree.leaves(params)
+        n = next(iter(part.values())).shape[0]
+        assert all(leaf.shape[0] == n for leaf in leaves), "a parameter without a batch axis"
+        flat = [np.ascontiguousarray(leaf).reshape(n, -1).view(np.uint8) for leaf in leaves]
+        for i in range(n):
+            h = hashlib.blake2b(digest_size=32)
+            for leaf in flat:
+                h.update(leaf[i])
+            out.append(h.digest())
+    return out
+
+
+def distinct_networks(model, genomes: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``(keep, expand)`` of the assemblies by decoded network (:func:`network_digests`):
+    what :func:`hcce.coevo.ask` merges for this evaluator. Exact: an evaluation depends on
+    the decoded network and the epoch's key only (nothing else of a genome reaches the
+    rollout), so assemblies of one network get the same measures bit for bit."""
+    return distinct_rows(network_digests(model, genomes))
 
 
 def plan_lifetimes(

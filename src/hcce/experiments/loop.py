@@ -36,6 +36,7 @@ def evolve(
     run: store.RunDir | None = None,
     on_epoch: OnEpoch | None = None,
     stop: Stop | None = None,
+    distinct: coevo.Distinct | None = None,
 ) -> tuple[coevo.EcoState, list[dict]]:
     """Epochs until ``n_epochs`` are complete, or until ``stop(state)`` says so; returns the
     last state and this call's epoch logs.
@@ -43,7 +44,9 @@ def evolve(
     Starts from ``state``, else from ``run``'s newest checkpoint, else from a fresh ecosystem
     (``seed``, or the run's). With ``run`` every epoch is recorded (metrics, then checkpoint)
     before ``on_epoch`` hears of it. ``stop`` is asked before every epoch, so a resumed run
-    asks it again where an uninterrupted one last did and stops where that one stopped."""
+    asks it again where an uninterrupted one last did and stops where that one stopped.
+    ``distinct`` tells :func:`~hcce.coevo.ask` which assemblies ``evaluate`` gives the same
+    measures (e.g. :func:`hcce.experiments.evaluator.distinct_networks`)."""
     if run is not None:
         if state is not None:
             raise ValueError("evolve: a run resumes from its own checkpoints; give no state")
@@ -56,7 +59,7 @@ def evolve(
         if not logs:  # the first epoch of a process is where its evaluator compiles
             faults.point("compile")
         t0 = time.perf_counter()
-        asked = coevo.ask(engine, state)
+        asked = coevo.ask(engine, state, distinct)
         measures = coevo.evaluate_batch(evaluate, asked.batch, asked.key, asked.chunk_size)
         state, log = coevo.tell(engine, state, asked, measures)
         if run is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -29,7 +30,12 @@ from hcce.brain.backend import resolve_backend
 from hcce.brain.model import model_to_dict
 from hcce.experiments import compose
 from hcce.experiments.build import Source, build_species, engine_config
-from hcce.experiments.evaluator import Evaluator, backend_evaluator, measure_names
+from hcce.experiments.evaluator import (
+    Evaluator,
+    backend_evaluator,
+    distinct_networks,
+    measure_names,
+)
 from hcce.experiments.loop import OnEpoch, evolve
 from hcce.experiments.replay import load
 from hcce.experiments.spec import (
@@ -318,7 +324,10 @@ def run_experiment(
             run.set_target_epochs(n_epochs)  # a resume that extends (or sets) the target
         halt = None if stop is None else (lambda st: stop(st, engine, evaluate))
         try:
-            state, _ = evolve(engine, evaluate, n_epochs, run=run, on_epoch=on_epoch, stop=halt)
+            state, _ = evolve(
+                engine, evaluate, n_epochs, run=run, on_epoch=on_epoch, stop=halt,
+                distinct=functools.partial(distinct_networks, exp.model),
+            )  # fmt: skip
         except KeyboardInterrupt:
             run.mark_interrupted()
             raise Interrupted(out, run.latest_checkpoint() or 0) from None

@@ -163,25 +163,28 @@ def decode_network(spec: NetworkSpec, genomes: Mapping[str, np.ndarray]) -> dict
 
 
 def build_params(
-    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], dtype=jnp.float32
+    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], dtype=jnp.float32, host: bool = False
 ) -> NetworkParams:
-    """Decode every agent's and link's genome ``[B, d]`` into one batched parameter pytree."""
+    """Decode every agent's and link's genome ``[B, d]`` into one batched parameter pytree;
+    ``host``: NumPy arrays instead of JAX ones (``dtype`` float64: the values before the cast
+    to the run's dtype, a function of which the run's parameters are)."""
+    asarray = np.asarray if host else jnp.asarray
     agents = {}
     for name, d in decode_network(spec, genomes).items():
         g = d.genes
         sign = np.array([-1.0 if src == "I" else 1.0 for src, _ in SYNAPSE_SETS])
         coef = tuple(
-            jnp.asarray(sign[s] * g.gain[:, s, None, None] * share, dtype)
+            asarray(sign[s] * g.gain[:, s, None, None] * share, dtype)
             for s, share in enumerate(d.shares)
         )
         agents[name] = AgentParams(
             coef=coef,
-            w0=jnp.asarray(g.w0, dtype),
-            eta=jnp.asarray(g.eta, dtype),
-            rule_coef=jnp.asarray(RULE_COEFFICIENTS[g.rule], dtype),
-            rule_sel=jnp.asarray(RULE_SELECTORS[g.rule], dtype),
-            alpha=jnp.asarray(g.alpha, dtype),
-            beta=jnp.asarray(g.beta, dtype),
-            theta=jnp.asarray(g.theta, dtype),
+            w0=asarray(g.w0, dtype),
+            eta=asarray(g.eta, dtype),
+            rule_coef=asarray(RULE_COEFFICIENTS[g.rule], dtype),
+            rule_sel=asarray(RULE_SELECTORS[g.rule], dtype),
+            alpha=asarray(g.alpha, dtype),
+            beta=asarray(g.beta, dtype),
+            theta=asarray(g.theta, dtype),
         )
     return NetworkParams(agents=agents, spec=spec)

@@ -1,0 +1,69 @@
+"""Assemblies of one decoded network are evaluated once: the digests against a row-by-row
+oracle, genes that cannot change a network (a rule gene inside its bin, a terminal off the
+plane) against genes that do, and the measures of merged rows equal bit for bit."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from experiment_cases import STAGE_1
+from hcce.experiments.evaluator import Evaluator, distinct_networks, network_digests
+from hcce.experiments.spec import experiment_from_text
+from hcce.neural.params import build_params
+
+RULE_GENES = [6 + 4 * s for s in range(6)]  # a cortical genome's per-set rule genes
+
+
+def _batch(exp, k: int, seed: int = 3) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {n: rng.uniform(size=(k, d)) for n, d in exp.model.genome_lengths().items()}
+
+
+def _same_network_twins(exp) -> dict[str, np.ndarray]:
+    """Rows 1 and 3 are row 0's network from other genes; row 2 is another network."""
+    batch = _batch(exp, 6)
+    for g in batch.values():
+        g[1:4] = g[0]
+    rule = batch["A"][:, RULE_GENES]
+    rule[:] = np.floor(10 * rule[0]) / 10 + 0.05  # mid-bin: rule floor(10 g) kept
+    rule[1] += 0.04  # still inside each bin
+    batch["A"][:, RULE_GENES] = rule
+    link = batch["light->A"]  # terminal (x, y) = -0.25 + 1.5 g: g < 1/6 is off the plane
+    link[0, :2] = [0.01, 0.5]
+    link[1, :2] = [0.01, 0.5]
+    link[2, :2] = [0.50, 0.5]  # on the plane: light reaches A through one more terminal
+    link[3, :2] = [0.10, 0.9]  # off the plane too, elsewhere
+    return batch
+
+
+def test_digests_equal_exactly_where_the_decoded_networks_are_equal() -> None:
+    exp = experiment_from_text(STAGE_1, "s1")
+    batch = _same_network_twins(exp)
+    digests = network_digests(exp.model, batch, rows=4)  # two pieces, as in a big batch
+
+    def leaves(i: int, **kw) -> list[bytes]:  # oracle: one assembly decoded on its own
+        one = build_params(exp.model, {n: g[i : i + 1] for n, g in batch.items()}, **kw)
+        return [np.asarray(x).tobytes() for x in jax.tree.leaves(one)]
+
+    exact = [leaves(i, dtype=np.float64, host=True) for i in range(6)]
+    run = [leaves(i) for i in range(6)]  # what the rollout gets
+    for i in range(6):
+        for j in range(6):
+            assert (digests[i] == digests[j]) == (exact[i] == exact[j]), (i, j)
+            assert digests[i] != digests[j] or run[i] == run[j], (i, j)
+    assert digests[0] == digests[1] == digests[3] != digests[2]
+    assert not np.array_equal(batch["A"][0], batch["A"][1])  # the genes did differ
+    keep, expand = distinct_networks(exp.model, batch)
+    assert keep.tolist() == [0, 2, 4, 5] and expand.tolist() == [0, 0, 1, 0, 2, 3]
+
+
+def test_one_network_has_one_set_of_measures() -> None:
+    """The claim that makes merging exact: rows of one network evaluate to the same bits."""
+    exp = experiment_from_text(STAGE_1, "s1")
+    batch = _same_network_twins(exp)
+    pad = {n: np.concatenate([g, g[:2]]) for n, g in batch.items()}  # the chunk's 8 rows
+    out = Evaluator(exp, "jax", lifetimes=2)(pad, jax.random.key(5))["ss"]
+    for m, v in out.items():
+        assert v[0] == v[1] == v[3], m
+    assert any(v[0] != v[2] for v in out.values())
