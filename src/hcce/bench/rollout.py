@@ -128,11 +128,14 @@ def step_shares(path: str, batch: int, quick: bool) -> dict[str, float]:
     return {**shares, "step_us": full / (batch * exp.world.lifetime_steps) * 1e6}
 
 
-# The shipped stage 2 and the evaluations one of its epochs makes once coverage fills (a real
-# run: studies/paper-chain's seed-1 redesign-pm-t12, epochs 8-29 of 2026-12-19 at 051626a:
-# 1,842-1,973 evaluations, median 1,878); the budget's bound is far above (3,300).
+# The shipped stage 2 and the evaluations one of its epochs makes once coverage fills. Real
+# runs: studies/paper-chain's seed-1 redesign-pm-t12, epochs 8-29 of 2026-12-19 at 051626a,
+# had 1,842-1,973 distinct assemblies (median 1,878); since assemblies of one decoded network
+# are evaluated once (2026-12-23), three redesign-pm-t12 runs' epochs 4, 26 and 51 evaluate
+# 1,892, 1,749 and 1,643 of their 1,964, 1,930 and 1,888 (neutral variants accumulate as a
+# run goes on): about 1,750 over a run. The budget's bound is far above (3,300).
 SHIPPED_STAGE_2 = "redesign-pm-t12"
-SHIPPED_STAGE_2_EVALUATIONS = 1900
+SHIPPED_STAGE_2_EVALUATIONS = 1750
 
 
 def shipped_stage2_projection(rate: float, epochs: int = 70) -> dict:
