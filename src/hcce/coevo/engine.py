@@ -168,7 +168,8 @@ class Asked:
     assemblies, the assemblies of distinct genomes as one batch (member -> genomes), and the
     key and chunk size to evaluate them with. ``expand[k]`` is the batch row of distinct
     assembly ``k`` (``assemblies.unique[k]``): assemblies of distinct IDs whose genomes are
-    all identical share one row (:func:`~hcce.coevo.assembly.distinct_genomes`)."""
+    all identical share one row (:func:`~hcce.coevo.assembly.distinct_genomes`), and so do
+    those ``ask``'s ``distinct`` merged."""
 
     epoch: int
     populations: list[np.ndarray]
