@@ -85,7 +85,7 @@ def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -
     ``rows`` assemblies at a time to bound memory. Distinct genomes often decode to one
     network: a radius gene that moves without crossing a grid distance, a rule gene inside
     its bin, a link terminal off the plane wherever it lies. Two networks share a digest
-    only by a BLAKE2b collision (about 2^-128 for a pair)."""
+    only by a BLAKE2b-256 collision (about 2^-256 for a pair)."""
     k = next(iter(genomes.values())).shape[0]
     out = []
     for start in range(0, k, rows):
