@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import jax
 import numpy as np
+import pytest
 
 from experiment_cases import STAGE_1
 from hcce.experiments.evaluator import Evaluator, distinct_networks, network_digests
 from hcce.experiments.spec import experiment_from_text
+from hcce.neural.native import available
 from hcce.neural.params import build_params
 
 RULE_GENES = [6 + 4 * s for s in range(6)]  # a cortical genome's per-set rule genes
@@ -67,3 +69,24 @@ def test_one_network_has_one_set_of_measures() -> None:
     for m, v in out.items():
         assert v[0] == v[1] == v[3], m
     assert any(v[0] != v[2] for v in out.values())
+
+
+@pytest.mark.parametrize("backend", ["jax", "native"])
+def test_a_rows_measures_do_not_depend_on_its_neighbours(backend: str) -> None:
+    """What merging rests on: an assembly's measures are the same bits whichever chunk (and
+    row of it) it is evaluated in. Two chunks of 8 share rows 0-3 (at other positions), the
+    rest are other assemblies; every shared row's measures are equal."""
+    if backend == "native" and not available()[0]:
+        pytest.skip(f"native kernel unavailable: {available()[1]}")
+    exp = experiment_from_text(STAGE_1, "s1")
+    pool = _batch(exp, 12, seed=8)
+    first, second = np.arange(8), np.array([9, 3, 10, 0, 2, 11, 1, 8])
+    evaluate = Evaluator(exp, backend, lifetimes=2)
+    key = jax.random.key(2)
+    a, b = ({n: g[rows] for n, g in pool.items()} for rows in (first, second))
+    out_a, out_b = evaluate(a, key)["ss"], evaluate(b, key)["ss"]
+    for m in out_a:
+        for row in range(4):
+            i, j = row, int(np.flatnonzero(second == row)[0])
+            assert out_a[m][i].tobytes() == out_b[m][j].tobytes(), (m, row)
+    assert any(len(set(v.tolist())) > 1 for v in out_a.values())  # rows do differ
