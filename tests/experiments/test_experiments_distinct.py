@@ -90,3 +90,18 @@ def test_a_rows_measures_do_not_depend_on_its_neighbours(backend: str) -> None:
             i, j = row, int(np.flatnonzero(second == row)[0])
             assert out_a[m][i].tobytes() == out_b[m][j].tobytes(), (m, row)
     assert any(len(set(v.tolist())) > 1 for v in out_a.values())  # rows do differ
+
+
+def test_one_agents_parameters_are_those_of_the_whole_network() -> None:
+    """What digesting agent by agent rests on: an agent decoded alone is that agent of the
+    network decoded whole, bit for bit."""
+    exp = experiment_from_text(STAGE_1, "s1")
+    batch = _batch(exp, 5, seed=4)
+    whole = build_params(exp.model, batch, np.float64, host=True)
+    for agent in whole.agents:
+        alone = build_params(exp.model, batch, np.float64, host=True, only=(agent,))
+        assert list(alone.agents) == [agent]
+        for x, y in zip(
+            jax.tree.leaves(alone.agents[agent]), jax.tree.leaves(whole.agents[agent]), strict=True
+        ):
+            assert x.tobytes() == y.tobytes()

@@ -79,27 +79,41 @@ def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):
 
 
 def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -> list[bytes]:
-    """Per assembly, a BLAKE2b-256 digest of its decoded network: every leaf of
-    :func:`~hcce.neural.params.build_params` in float64 on the host, of which the rollout's
-    only input from a genome (the same leaves cast to float32) is a function; decoded
-    ``rows`` assemblies at a time to bound memory. Distinct genomes often decode to one
+    """Per assembly, its decoded network as the BLAKE2b-256 digests of its agents' parameters
+    (every leaf of :func:`~hcce.neural.params.build_params` in float64 on the host, of which
+    the rollout's only input from a genome, the same leaves cast to float32, is a function),
+    agent after agent. An agent's parameters depend on its own genome and the genomes of the
+    links onto it only, so each distinct such combination is decoded once (a frozen agent
+    once an epoch), ``rows`` at a time to bound memory. Distinct genomes often decode to one
     network: a radius gene that moves without crossing a grid distance, a rule gene inside
-    its bin, a link terminal off the plane wherever it lies. Two networks share a digest
-    only by a BLAKE2b-256 collision (about 2^-256 for a pair)."""
+    its bin, a link terminal off the plane wherever it lies. Two agents share a digest only
+    by a BLAKE2b-256 collision (about 2^-256 for a pair)."""
     k = next(iter(genomes.values())).shape[0]
+    per_agent = []
+    for agent in model.agents:
+        inputs = [agent.name, *(link.name for link in model.links_onto(agent.name))]
+        raw = np.concatenate(
+            [np.ascontiguousarray(genomes[n]).reshape(k, -1).view(np.uint8) for n in inputs], 1
+        )
+        keep, expand = distinct_rows([row.tobytes() for row in raw])
+        digests: list[bytes] = []
+        for start in range(0, len(keep), rows):
+            part = {name: g[keep[start : start + rows]] for name, g in genomes.items()}
+            params = build_params(model, part, np.float64, host=True, only=(agent.name,))
+            digests += _row_digests(jax.tree.leaves(params), len(keep[start : start + rows]))
+        per_agent.append([digests[e] for e in expand])
+    return [b"".join(d[i] for d in per_agent) for i in range(k)]
+
+
+def _row_digests(leaves: Sequence[np.ndarray], n: int) -> list[bytes]:
+    assert all(leaf.shape[0] == n for leaf in leaves), "a parameter without a batch axis"
+    flat = [np.ascontiguousarray(leaf).reshape(n, -1).view(np.uint8) for leaf in leaves]
     out = []
-    for start in range(0, k, rows):
-        part = {name: g[start : start + rows] for name, g in genomes.items()}
-        params = build_params(model, part, dtype=np.float64, host=True)
-        leaves = jax.tree.leaves(params)
-        n = next(iter(part.values())).shape[0]
-        assert all(leaf.shape[0] == n for leaf in leaves), "a parameter without a batch axis"
-        flat = [np.ascontiguousarray(leaf).reshape(n, -1).view(np.uint8) for leaf in leaves]
-        for i in range(n):
-            h = hashlib.blake2b(digest_size=32)
-            for leaf in flat:
-                h.update(leaf[i])
-            out.append(h.digest())
+    for i in range(n):
+        h = hashlib.blake2b(digest_size=32)
+        for leaf in flat:
+            h.update(leaf[i])
+        out.append(h.digest())
     return out
 
 

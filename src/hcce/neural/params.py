@@ -14,7 +14,7 @@ boolean masks, rule ids); ``build_params`` casts the folded constants to the run
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import jax
@@ -141,12 +141,17 @@ jax.tree_util.register_dataclass(
 )
 
 
-def decode_network(spec: NetworkSpec, genomes: Mapping[str, np.ndarray]) -> dict[str, DecodedAgent]:
-    """Every agent's genome and the genomes of the links onto it, decoded (model.md §3.3–§3.4)."""
+def decode_network(
+    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], agents: Sequence[str] | None = None
+) -> dict[str, DecodedAgent]:
+    """Every agent's genome and the genomes of the links onto it, decoded (model.md §3.3–§3.4);
+    only the ``agents`` named, where given (an agent's decoding reads nothing of the others)."""
     check_genome_names(spec, genomes)
     batch_size(genomes)
     decoded = {}
     for agent in spec.agents:
+        if agents is not None and agent.name not in agents:
+            continue
         genes = decode_cortical(genomes[agent.name], spec.config, name=agent.name)
         terminals, active, owner = afferent_terminals(spec, agent.name, genomes)
         n_links = len(spec.links_onto(agent.name))
@@ -163,14 +168,19 @@ def decode_network(spec: NetworkSpec, genomes: Mapping[str, np.ndarray]) -> dict
 
 
 def build_params(
-    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], dtype=jnp.float32, host: bool = False
+    spec: NetworkSpec,
+    genomes: Mapping[str, np.ndarray],
+    dtype=jnp.float32,
+    host: bool = False,
+    only: Sequence[str] | None = None,
 ) -> NetworkParams:
     """Decode every agent's and link's genome ``[B, d]`` into one batched parameter pytree;
     ``host``: NumPy arrays instead of JAX ones (``dtype`` float64: the values before the cast
-    to the run's dtype, a function of which the run's parameters are)."""
+    to the run's dtype, a function of which the run's parameters are); ``only``: just these
+    agents' parameters (not a network to run)."""
     asarray = np.asarray if host else jnp.asarray
     agents = {}
-    for name, d in decode_network(spec, genomes).items():
+    for name, d in decode_network(spec, genomes, only).items():
         g = d.genes
         sign = np.array([-1.0 if src == "I" else 1.0 for src, _ in SYNAPSE_SETS])
         coef = tuple(
