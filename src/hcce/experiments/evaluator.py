@@ -35,7 +35,7 @@ from hcce.brain.rollout import (
     device_memory_budget,
     run_lifetimes,
 )
-from hcce.coevo.assembly import distinct_rows
+from hcce.coevo.assembly import distinct_genomes, distinct_rows
 from hcce.coevo.keys import lifetime_keys
 from hcce.experiments.spec import Experiment
 from hcce.neural.params import build_params
@@ -92,10 +92,7 @@ def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -
     per_agent = []
     for agent in model.agents:
         inputs = [agent.name, *(link.name for link in model.links_onto(agent.name))]
-        raw = np.concatenate(
-            [np.ascontiguousarray(genomes[n]).reshape(k, -1).view(np.uint8) for n in inputs], 1
-        )
-        keep, expand = distinct_rows([row.tobytes() for row in raw])
+        keep, expand = distinct_genomes({n: genomes[n] for n in inputs})
         digests: list[bytes] = []
         for start in range(0, len(keep), rows):
             part = {name: g[keep[start : start + rows]] for name, g in genomes.items()}
