@@ -53,15 +53,15 @@ def test_bench_epoch_of_a_run(tmp_path) -> None:
     if not available()[0]:
         pytest.skip(f"native kernel unavailable: {available()[1]}")
     run_dir = tmp_path / "s1"
-    # Chunks of 32: the epoch's 10-17 distinct networks and the last one's padding copies, so
-    # the chunk timed holds a full group of identical lanes whatever the epoch's sharing.
-    text = STAGE_1.replace("epochs = 2", "epochs = 1").replace("chunk_size = 8", "chunk_size = 32")
+    # Chunks of 64: the epoch's at most ~30 distinct networks and the last one's padding
+    # copies, so the chunk timed holds full groups of identical lanes whatever it shares.
+    text = STAGE_1.replace("epochs = 2", "epochs = 1").replace("chunk_size = 8", "chunk_size = 64")
     run_experiment(write(tmp_path, "s1", text), run_dir)
     result = CliRunner().invoke(app, ["bench", "epoch", "--run", str(run_dir), "--quick", "--json"])
     assert result.exit_code == 0, result.output
     out = json.loads(result.output.strip().splitlines()[-1])
     assert out["identical"] is True
-    assert out["epoch"] == 1 and out["chunks_timed"] == 1 and out["chunk_size"] == 32
+    assert out["epoch"] == 1 and out["chunks_timed"] == 1 and out["chunk_size"] == 64
     assert 0.0 <= out["group_share"] <= 1.0
     if vector_width() <= 8:
         assert out["group_share"] > 0.0

@@ -57,7 +57,8 @@ class EpochProgress:
             self.first = False
             self.progress.update(self.task, advance=1, rate=f"{rate:.1f} {label}")
             self.progress.console.print(
-                f"epoch {log['epoch']}: {log['n_evaluations']} evaluations, best {best}",
+                f"epoch {log['epoch']}: {log['n_evaluations']} evaluations"
+                f"{_merged(log)}, best {best}",
                 highlight=False,
             )
 
@@ -68,3 +69,9 @@ def _progress(log: dict) -> float:
     """The best assembly's path progress (docs/model.md §5), averaged over its tasks."""
     values = [m["progress"] for m in log.get("best_measures", {}).values() if "progress" in m]
     return sum(values) / len(values) if values else float("nan")
+
+
+def _merged(log: dict) -> str:
+    """`` (N run: one per distinct network)`` where assemblies were merged, else nothing."""
+    run = log.get("n_evaluated", log["n_evaluations"])
+    return "" if run == log["n_evaluations"] else f" ({run} run: one per distinct network)"

@@ -122,7 +122,7 @@ def test_chunks_are_padded_to_the_fixed_shape_and_share_the_epoch_key() -> None:
     engine = coevo.make_engine(toy_species(12, 10, 9), coevo.EngineConfig(chunk_size=7))
     _, logs = evolve(engine, evaluate, 2, state=coevo.init(engine, 11))
     assert {n for n, _ in seen} == {7}
-    per_epoch = [-(-log["n_evaluations"] // 7) for log in logs]
+    per_epoch = [-(-log["n_evaluated"] // 7) for log in logs]
     first, second = seen[: per_epoch[0]], seen[per_epoch[0] :]
     assert len(second) == per_epoch[1]
     assert {k for _, k in first} == {keys.key_words(keys.evaluation_key(11, 0))}
@@ -266,13 +266,14 @@ def test_identical_genomes_of_distinct_ids_are_evaluated_once() -> None:
     asked = coevo.ask(engine, state)
     assert asked.size < asked.assemblies.n_unique  # the clones did merge assemblies
     new, log = coevo.tell(engine, state, asked, evaluate(asked.batch, asked.key))
-    assert calls == [asked.size] and log["n_evaluations"] == asked.size
+    assert calls == [asked.size] and log["n_evaluated"] == asked.size
+    assert log["n_evaluations"] == asked.assemblies.n_unique  # the method's count, as before
     h = engine.hierarchy
     everyone = assembly.batch(h, asked.populations, asked.assemblies.unique)
     plain = dataclasses.replace(asked, batch=everyone, expand=np.arange(asked.assemblies.n_unique))
     ref, ref_log = coevo.tell(engine, state, plain, inner(everyone, asked.key))
-    assert {k: v for k, v in log.items() if k != "n_evaluations"} == {
-        k: v for k, v in ref_log.items() if k != "n_evaluations"
+    assert {k: v for k, v in log.items() if k != "n_evaluated"} == {
+        k: v for k, v in ref_log.items() if k != "n_evaluated"
     }
     for name in ref.fitness:
         np.testing.assert_array_equal(new.fitness[name], ref.fitness[name])

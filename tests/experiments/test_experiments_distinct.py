@@ -4,14 +4,20 @@ plane) against genes that do, and the measures of merged rows equal bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import jax
 import numpy as np
 import pytest
 
 from experiment_cases import STAGE_1
+from hcce import coevo
 from hcce.experiments.evaluator import Evaluator, distinct_networks, network_digests
+from hcce.experiments.loop import evolve
+from hcce.experiments.runner import prepare
 from hcce.experiments.spec import experiment_from_text
-from hcce.neural.native import available
+from hcce.neural.native import available, native_params
 from hcce.neural.params import build_params
 
 RULE_GENES = [6 + 4 * s for s in range(6)]  # a cortical genome's per-set rule genes
@@ -80,10 +86,17 @@ def test_a_rows_measures_do_not_depend_on_its_neighbours(backend: str) -> None:
         pytest.skip(f"native kernel unavailable: {available()[1]}")
     exp = experiment_from_text(STAGE_1, "s1")
     pool = _batch(exp, 12, seed=8)
+    for g in pool.values():  # one connectivity for all (so the kernel's group path runs) ...
+        g[:] = g[0]
+    tuned = [7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, *range(30, 36)]  # eta, w0, alpha..
+    pool["A"][:, tuned] = np.random.default_rng(9).uniform(size=(12, len(tuned)))  # ... differ
     first, second = np.arange(8), np.array([9, 3, 10, 0, 2, 11, 1, 8])
     evaluate = Evaluator(exp, backend, lifetimes=2)
     key = jax.random.key(2)
     a, b = ({n: g[rows] for n, g in pool.items()} for rows in (first, second))
+    if backend == "native":
+        modes = native_params(build_params(exp.model, a)).modes
+        assert np.asarray(modes).all()  # every group of 8 took the group path
     out_a, out_b = evaluate(a, key)["ss"], evaluate(b, key)["ss"]
     for m in out_a:
         for row in range(4):
@@ -105,3 +118,30 @@ def test_one_agents_parameters_are_those_of_the_whole_network() -> None:
             jax.tree.leaves(alone.agents[agent]), jax.tree.leaves(whole.agents[agent]), strict=True
         ):
             assert x.tobytes() == y.tobytes()
+
+
+def test_evolution_with_merged_networks_is_evolution_without() -> None:
+    """The claim itself, on a tiny experiment's first epochs: with and without merging, the
+    same populations, fitness, secondary scores and logs (but for what was run)."""
+    exp = experiment_from_text(STAGE_1.replace("epochs = 2", "epochs = 3"), "s1")
+    setup = prepare(exp, {}, "jax")
+    start = coevo.init(setup.engine, 6)
+    pops = dict(start.populations)
+    for name in exp.model.genome_lengths():  # every PS species: one network, many genomes
+        g = np.array(pops[name])
+        g[:] = g[0]
+        if name in ("A", "SC"):  # cortical: rule genes spread inside their bins
+            mid = np.floor(10 * g[0, RULE_GENES]) / 10 + 0.05
+            g[:, RULE_GENES] = mid + 0.004 * np.arange(len(g))[:, None]
+        pops[name] = g
+    start = dataclasses.replace(start, populations=pops)
+    merge = functools.partial(distinct_networks, exp.model)
+    ref, ref_logs = evolve(setup.engine, setup.evaluator, 3, state=start)
+    new, logs = evolve(setup.engine, setup.evaluator, 3, state=start, distinct=merge)
+    for name in ref.populations:
+        for field in ("populations", "fitness", "secondary"):
+            a, b = getattr(ref, field)[name], getattr(new, field)[name]
+            assert a.tobytes() == b.tobytes(), (field, name)
+    strip = lambda log: {k: v for k, v in log.items() if k != "n_evaluated"}  # noqa: E731
+    assert [strip(x) for x in logs] == [strip(x) for x in ref_logs]
+    assert logs[0]["n_evaluated"] == 1 < ref_logs[0]["n_evaluated"]  # epoch 0: one network

@@ -231,7 +231,9 @@ def tell(
     engine: Engine, state: EcoState, asked: Asked, measures: Mapping[str, Mapping[str, object]]
 ) -> tuple[EcoState, dict]:
     """The measures of ``asked.batch`` (task -> measure -> one value per row) in; the next
-    state and the epoch's log (plain, JSON-able; ``n_evaluations`` counts the rows) out."""
+    state and the epoch's log (plain, JSON-able) out. The log's ``n_evaluations`` counts the
+    distinct assemblies (by IDs: the method's count, comparable across versions and with
+    other methods), ``n_evaluated`` the rows of the batch actually evaluated."""
     h, seed, e = engine.hierarchy, state.seed, state.epoch
     if asked.epoch != e:
         raise EvaluationError(f"tell: asked for epoch {asked.epoch}, the state is at epoch {e}")
@@ -257,7 +259,8 @@ def tell(
         "epoch": e,
         "n_assemblies": asm.n_top,
         "n_coverage": asm.n_rows - asm.n_top,
-        "n_evaluations": asked.size,
+        "n_evaluations": asm.n_unique,  # the method's count: distinct assemblies
+        "n_evaluated": asked.size,  # rollouts run: one per distinct network
         "best_score": float(score[k]),
         "best_assembly": {n: int(i) for n, i in zip(h.names, asm.ids[row], strict=True)},
         "best_measures": {t: {m: float(v[k]) for m, v in ms.items()} for t, ms in measures.items()},
