@@ -18,6 +18,7 @@ from hcce.experiments.loop import evolve
 from hcce.experiments.runner import prepare
 from hcce.experiments.spec import experiment_from_text
 from hcce.neural.native import available, native_params
+from hcce.neural.native.build import vector_width
 from hcce.neural.params import build_params
 
 RULE_GENES = [6 + 4 * s for s in range(6)]  # a cortical genome's per-set rule genes
@@ -94,9 +95,9 @@ def test_a_rows_measures_do_not_depend_on_its_neighbours(backend: str) -> None:
     evaluate = Evaluator(exp, backend, lifetimes=2)
     key = jax.random.key(2)
     a, b = ({n: g[rows] for n, g in pool.items()} for rows in (first, second))
-    if backend == "native":
+    if backend == "native" and vector_width() <= 8:
         modes = native_params(build_params(exp.model, a)).modes
-        assert np.asarray(modes).all()  # every group of 8 took the group path
+        assert np.asarray(modes).all()  # every group of the chunk took the group path
     out_a, out_b = evaluate(a, key)["ss"], evaluate(b, key)["ss"]
     for m in out_a:
         for row in range(4):
