@@ -73,5 +73,5 @@ def _progress(log: dict) -> float:
 
 def _merged(log: dict) -> str:
     """`` (N run: one per distinct network)`` where assemblies were merged, else nothing."""
-    run = log.get("n_evaluated", log["n_evaluations"])
+    run = log["n_evaluated"]
     return "" if run == log["n_evaluations"] else f" ({run} run: one per distinct network)"

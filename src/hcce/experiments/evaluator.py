@@ -95,9 +95,10 @@ def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -
         keep, expand = distinct_genomes({n: genomes[n] for n in inputs})
         digests: list[bytes] = []
         for start in range(0, len(keep), rows):
-            part = {name: g[keep[start : start + rows]] for name, g in genomes.items()}
+            piece = keep[start : start + rows]
+            part = {name: g[piece] for name, g in genomes.items()}
             params = build_params(model, part, np.float64, host=True, only=(agent.name,))
-            digests += _row_digests(jax.tree.leaves(params), len(keep[start : start + rows]))
+            digests += _row_digests(jax.tree.leaves(params), len(piece))
         per_agent.append([digests[e] for e in expand])
     return [b"".join(d[i] for d in per_agent) for i in range(k)]
 

@@ -142,15 +142,15 @@ jax.tree_util.register_dataclass(
 
 
 def decode_network(
-    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], agents: Sequence[str] | None = None
+    spec: NetworkSpec, genomes: Mapping[str, np.ndarray], only: Sequence[str] | None = None
 ) -> dict[str, DecodedAgent]:
     """Every agent's genome and the genomes of the links onto it, decoded (model.md §3.3–§3.4);
-    only the ``agents`` named, where given (an agent's decoding reads nothing of the others)."""
+    ``only``: just the agents named (an agent's decoding reads nothing of the others)."""
     check_genome_names(spec, genomes)
     batch_size(genomes)
     decoded = {}
     for agent in spec.agents:
-        if agents is not None and agent.name not in agents:
+        if only is not None and agent.name not in only:
             continue
         genes = decode_cortical(genomes[agent.name], spec.config, name=agent.name)
         terminals, active, owner = afferent_terminals(spec, agent.name, genomes)
