@@ -68,6 +68,7 @@ CASES = [
     ('validate wm-ss --set evaluation.coverage="weird"', "coverage must be one of best"),
     ("validate wm-ss --set evaluation.lifetimes=0", "lifetimes must be an integer >= 1"),
     ('validate wm-ss --set evaluation.backend="gpu"', "backend must be one of auto, jax"),
+    ('validate wm-ss --set evaluation.env="numpy"', "env must be one of xla, native"),
     ("validate wm-ss --set evaluation.chunk_size=0", "chunk_size must be an integer >= 1"),
     ("validate wm-ss --set evaluation.champion_candidates=0", "champion_candidates must be"),
     ("validate wm-ss --set evaluation.nosuch=1", "unknown evaluation setting 'nosuch'"),

@@ -1,7 +1,8 @@
 """Benchmark of an actual epoch (``hcce bench epoch --run DIR``, model.md §9): the assemblies the
 run's next epoch evaluates (rebuilt from its newest checkpoint exactly as ``hcce run`` builds
 them: variation, coverage, distinct networks), evaluated chunk by chunk as an epoch evaluates
-them, with the native kernel's group path on and off, side by side in one process.
+them, with the native kernel's group path on and off and with the native env step
+(``[evaluation] env = "native"``), side by side in one process.
 
 Random genomes (``hcce bench``) share nothing; an evolution's batch shares a lot: frozen
 species are one individual for every assembly, a coverage row differs from the best assembly
@@ -80,37 +81,50 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
     ev = exp.evaluation
     size = ev.chunk_size or len(next(iter(batch.values())))
     parts = batch_chunks(batch, size, 1 if quick else chunks)
+    native = dataclasses.replace(exp, evaluation=dataclasses.replace(ev, env="native"))
+    # group path on / off (the XLA step outside the brain), and the group path with the
+    # native env step (hcce.brain.native_env: its own last bits, so its own measures)
     evaluators = {
-        groups: Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=groups)
-        for groups in (True, False)
+        "groups": Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=True),
+        "tiles": Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=False),
+        "native_env": Evaluator(native, "native", lifetimes=ev.lifetimes, groups=True),
     }
-    for evaluate in evaluators.values():  # compile both first
+    for evaluate in evaluators.values():  # compile all first
         jax.block_until_ready(evaluate(parts[0], key))
-    seconds = {True: [], False: []}
-    digests = {True: [], False: []}
-    for part in parts:  # alternate the paths chunk by chunk: both see the same machine
-        for groups, evaluate in evaluators.items():
+    seconds = {name: [] for name in evaluators}
+    digests = {name: [] for name in evaluators}
+    gap = 0.0  # the largest difference of a scalar measure, native env against the XLA step
+    for part in parts:  # alternate the variants chunk by chunk: all see the same machine
+        outs = {}
+        for name, evaluate in evaluators.items():
             start = time.perf_counter()
-            out = evaluate(part, key)
-            seconds[groups].append(time.perf_counter() - start)
-            digests[groups].append(_digest(out))
+            outs[name] = evaluate(part, key)
+            seconds[name].append(time.perf_counter() - start)
+            digests[name].append(_digest(outs[name]))
+        for task, ms in outs["groups"].items():
+            for m, v in ms.items():
+                gap = max(gap, float(np.max(np.abs(outs["native_env"][task][m] - v))))
     steps = size * len(exp.tasks) * ev.lifetimes * exp.world.lifetime_steps
-    rate = {g: steps * len(s) / sum(s) for g, s in seconds.items()}
+    rate = {name: steps * len(s) / sum(s) for name, s in seconds.items()}
     n_eval = len(next(iter(batch.values())))
-    epoch_s = -(-n_eval // size) * sum(seconds[True]) / len(parts)
+    epoch_s = {name: -(-n_eval // size) * sum(s) / len(parts) for name, s in seconds.items()}
     return {
         "run": str(run_dir),
         "epoch": epoch,
         "evaluations": n_eval,
         "chunk_size": size,
         "chunks_timed": len(parts),
-        "assembly_steps_per_s": rate[True],
-        "assembly_steps_per_s_tiles_only": rate[False],
-        "group_ratio": rate[True] / rate[False],
+        "assembly_steps_per_s": rate["groups"],
+        "assembly_steps_per_s_tiles_only": rate["tiles"],
+        "assembly_steps_per_s_native_env": rate["native_env"],
+        "group_ratio": rate["groups"] / rate["tiles"],
+        "native_env_ratio": rate["native_env"] / rate["groups"],
+        "native_env_max_measure_diff": gap,
         "group_share": group_share(exp, parts),
-        "identical": digests[True] == digests[False],
-        "epoch_seconds": epoch_s,
-        "projected_run_minutes": epoch_s * exp.epochs / 60,
+        "identical": digests["groups"] == digests["tiles"],
+        "epoch_seconds": epoch_s["groups"],
+        "projected_run_minutes": epoch_s["groups"] * exp.epochs / 60,
+        "projected_run_minutes_native_env": epoch_s["native_env"] * exp.epochs / 60,
         "epochs": exp.epochs,
         "quick": quick,
     }
@@ -134,9 +148,11 @@ def run(
         table.add_column(col, justify="right")
     table.add_row("group path on", f"{out['assembly_steps_per_s']:,.0f}")
     table.add_row("tiles only", f"{out['assembly_steps_per_s_tiles_only']:,.0f}")
+    table.add_row("group path, native env step", f"{out['assembly_steps_per_s_native_env']:,.0f}")
     console.print(table)
-    for key in ("group_ratio", "group_share", "identical", "chunks_timed", "epoch_seconds",
-                "projected_run_minutes"):  # fmt: skip
+    for key in ("group_ratio", "group_share", "identical", "native_env_ratio",
+                "native_env_max_measure_diff", "chunks_timed", "epoch_seconds",
+                "projected_run_minutes", "projected_run_minutes_native_env"):  # fmt: skip
         value = out[key]
         console.print(f"  {key}: {value:.4g}" if isinstance(value, float) else f"  {key}: {value}")
     console.print(

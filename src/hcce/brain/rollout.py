@@ -82,6 +82,17 @@ class RolloutConfig:
     # every step sees the first step's events), "measures" (no reducer update). Results are
     # then meaningless; the record returned is the final carry, so nothing is dead code.
     ablate: tuple[str, ...] = ()
+    # The step outside the brain (read-out, world, measures): "xla", the JAX code compiled as
+    # the rest of the scan; or "native", one call into the kernel library a step
+    # (hcce.brain.native_env: its own last bits, so its own trajectories). "native" needs the
+    # native brain and a reducer; a traced or ablated rollout runs the XLA step.
+    env: str = "xla"
+
+    def __post_init__(self) -> None:
+        if self.env not in ("xla", "native"):
+            raise ValueError(f"RolloutConfig.env must be 'xla' or 'native', got {self.env!r}")
+        if self.env == "native" and self.backend != "native":
+            raise ValueError("RolloutConfig.env='native' needs the native brain backend")
 
 
 # On a CPU a step's working set (the kernel's packed slots, about 40 KB an assembly for the
@@ -186,6 +197,10 @@ def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
         return merge(out)
 
     skip = set(config.ablate)
+    if config.env == "native" and reducer is not None and not skip:
+        return _native_env_scan(
+            ops, prepared, brain, env, acc, obs, noise, lesion, schedule, config, reducer, trace
+        )
     if "world" in skip:  # every step sees the events of a first step taken standing still
         still = jnp.zeros((batch, 2), jnp.float32)
         _, _, _, _, info_0 = world_step(env, still, noise[0])
@@ -210,6 +225,32 @@ def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
     if skip:
         record = (env, brain, obs)  # an ablated loop's work, kept from dead-code elimination
     return reduced, record
+
+
+def _native_env_scan(
+    ops, prepared, brain, env, acc, obs, noise, lesion, schedule, config, reducer, trace
+):
+    """The scan with the step outside the brain in one native call (hcce.brain.native_env)."""
+    from hcce.brain import native_env
+
+    consts = native_env.env_constants(config.world, prepared.spec, prepared.layout, acc.config)
+    packed = (*native_env.pack_env(env), *native_env.pack_acc(acc))
+
+    def body(carry, noise_t):
+        brain, packed, obs = carry
+        brain = ops.step(prepared, brain, obs, lesion)
+        packed, obs, record = native_env.env_step(
+            consts, brain.acts, lesion, schedule, noise_t, packed
+        )
+        out = None
+        if trace:
+            acts = ops.excitatory_many(prepared, brain, config.record)
+            out = (native_env.trace_fields(record), acts)
+        return (brain, packed, obs), out
+
+    (brain, packed, obs), record = jax.lax.scan(body, (brain, packed, obs), noise)
+    acc = native_env.unpack_acc(*packed[2:], acc)
+    return jax.vmap(reducer.finalize)(acc), record
 
 
 @partial(jax.jit, static_argnames=("config", "reducer", "trace"))

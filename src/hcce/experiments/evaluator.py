@@ -123,6 +123,13 @@ def distinct_networks(model, genomes: Mapping[str, np.ndarray]) -> tuple[np.ndar
     return distinct_rows(network_digests(model, genomes))
 
 
+def env_step_of(exp: Experiment, brain: str) -> str:
+    """The closed loop's step outside the brain under ``brain`` (a resolved backend): the
+    experiment's ``[evaluation] env``, where the brain is native (the native env step reads
+    the kernel's buffers); the XLA step otherwise."""
+    return exp.evaluation.env if brain == "native" else "xla"
+
+
 def plan_lifetimes(
     exp: Experiment,
     genomes: Mapping[str, np.ndarray],
@@ -166,7 +173,11 @@ class Evaluator:
         object.__setattr__(self, "_reducer", make_reducer(self.experiment))
         record = measure_config(self.experiment).agents
         config = RolloutConfig(
-            world=self.experiment.world, backend=self.backend, record=record, groups=self.groups
+            world=self.experiment.world,
+            backend=self.backend,
+            record=record,
+            groups=self.groups,
+            env=env_step_of(self.experiment, self.backend),
         )
         object.__setattr__(self, "_config", config)
 

@@ -21,7 +21,7 @@ from hcce.brain.build_class import build_class
 from hcce.brain.measures import CATALOG
 from hcce.brain.rollout import RolloutConfig, run_lifetimes
 from hcce.coevo.keys import replay_lifetime_keys
-from hcce.experiments.evaluator import make_reducer, measure_config, plan_lifetimes
+from hcce.experiments.evaluator import env_step_of, make_reducer, measure_config, plan_lifetimes
 from hcce.experiments.spec import Experiment, ExperimentError, experiment_from_text
 from hcce.world.protocol import strategy_schedule
 
@@ -136,7 +136,10 @@ def replay(
     keys = replay_lifetime_keys(seed, lifetimes)
     schedules = np.broadcast_to(schedule, (lifetimes, exp.world.n_pairs))
     record = tuple(dict.fromkeys((*measure_config(exp).agents, *names)))
-    config = RolloutConfig(world=exp.world, backend=resolve_backend(backend), record=record)
+    brain = resolve_backend(backend)
+    config = RolloutConfig(
+        world=exp.world, backend=brain, record=record, env=env_step_of(exp, brain)
+    )
     reduced, rec = run_lifetimes(
         *plan_lifetimes(exp, genomes, keys, schedules, lesion), config, make_reducer(exp), trace
     )

@@ -34,6 +34,7 @@ from hcce.experiments.evaluator import (
     Evaluator,
     backend_evaluator,
     distinct_networks,
+    env_step_of,
     measure_names,
 )
 from hcce.experiments.loop import OnEpoch, evolve
@@ -314,8 +315,8 @@ def run_experiment(
         run = stack.enter_context(
             store.RunDir.create(
                 out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,
-                backend={"brain": evaluate.brain, "platform": platform.machine(),
-                         "jax": _jax_info(), **described},
+                backend={"brain": evaluate.brain, "env": env_step_of(exp, evaluate.brain),
+                         "platform": platform.machine(), "jax": _jax_info(), **described},
                 resume_record=record,
                 keep=keep,
             )

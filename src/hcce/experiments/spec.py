@@ -50,7 +50,7 @@ WORLD_PARTS = {"maze": MazeConfig, "robot": RobotConfig, "sensors": SensorConfig
 WORLD_KEYS = {"pair_steps", "cue_steps", "reward_steps", "trials", "hold_steps", *WORLD_PARTS}
 EVAL_KEYS = {
     "coverage", "chunk_size", "backend", "champion_candidates", "champion_lifetimes",
-    "lifetimes", "counterbalance",
+    "lifetimes", "counterbalance", "env",
 }  # fmt: skip
 
 
@@ -88,6 +88,9 @@ class Evaluation:
     champion_lifetimes: int = 20
     lifetimes: int = 1  # lifetimes per task per evaluation (mean of their measures)
     counterbalance: bool = False  # lifetimes in pairs with opposite first cues
+    # The closed loop's step outside the brain: "xla" (compiled with the scan) or "native"
+    # (one call into the kernel library, where the brain is native; its own last bits).
+    env: str = "xla"
 
 
 @dataclass(frozen=True)
@@ -207,6 +210,7 @@ def _world(table: Any, source: str, text: str) -> WorldConfig:
 
 
 BRAIN_STEPS = ("auto", "jax", "native")
+ENV_STEPS = ("xla", "native")
 
 
 def _evaluation(table: dict, source: str, text: str) -> Evaluation:
@@ -218,7 +222,8 @@ def _evaluation(table: dict, source: str, text: str) -> Evaluation:
             raise _fail(
                 source, text, key, f"[evaluation] {key} must be an integer >= 1, got {value!r}"
             )
-    for key, allowed in (("backend", BRAIN_STEPS), ("coverage", ("best", "random", "none"))):
+    choices = (("backend", BRAIN_STEPS), ("coverage", ("best", "random", "none")))
+    for key, allowed in (*choices, ("env", ENV_STEPS)):
         value = table.get(key, allowed[0])
         if value not in allowed:
             raise _fail(

@@ -1,5 +1,6 @@
-"""Compile, cache and register the C++ brain-step kernel (``brain_step.cc``), one build per
-instruction-set level.
+"""Compile, cache and register the C++ kernels (``brain_step.cc``: the brain step;
+``env_step.cc``: the closed loop's read-out, world step and measures), one build per
+instruction-set level; both sources go into one library.
 
 A *build* is the kernel compiled for one named ISA level (``x86-64-v3``: AVX2 + FMA;
 ``x86-64-v4``: AVX-512) with generic tuning, never ``-march=native``: one level's build is the
@@ -26,6 +27,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
+from contextlib import ExitStack
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -57,6 +59,8 @@ BASE_FLAGS = (
 )
 LINK_FLAGS = ("-shared", "-fopenmp")
 TARGET_PREFIX = "hcce_brain_step"
+SOURCES = ("brain_step.cc", "env_step.cc")
+ENV_SUFFIX = "_env"  # the env step's FFI target: the build's target name and this
 
 
 class NativeUnavailable(HcceError, RuntimeError):
@@ -148,16 +152,17 @@ def compiler_version(cxx: str) -> str:
     return (out.stdout.strip().splitlines() or ["unknown"])[0]
 
 
-def _compile(source: Path, out: Path, cxx: str, build: Build) -> None:
+def _compile(sources: list[Path], out: Path, cxx: str, build: Build) -> None:
     include = jax.ffi.include_dir()
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
-    obj = tmp[:-3] + ".o"
-    steps = (
-        [cxx, *build.compile_flags, "-isystem", include, "-c", str(source), "-o", obj],
-        [cxx, *LINK_FLAGS, obj, "-o", tmp],
-    )
+    objs = [f"{tmp[:-3]}.{i}.o" for i in range(len(sources))]
+    steps = [
+        [cxx, *build.compile_flags, "-isystem", include, "-c", str(source), "-o", obj]
+        for source, obj in zip(sources, objs, strict=True)
+    ]
+    steps.append([cxx, *LINK_FLAGS, *objs, "-o", tmp])
     try:
         for cmd in steps:
             proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -166,7 +171,7 @@ def _compile(source: Path, out: Path, cxx: str, build: Build) -> None:
                 raise NativeUnavailable(f"compiling the native kernel failed: {last}")
         os.replace(tmp, out)
     finally:
-        for path in (tmp, obj):
+        for path in (tmp, *objs):
             if os.path.exists(path):
                 os.unlink(path)
 
@@ -184,7 +189,8 @@ def default_build() -> Build:
 
 def load(build: Build | None = None) -> str:
     """Build (if needed), load and register one kernel build (default: :func:`default_build`);
-    returns its FFI target name. Raises :class:`NativeUnavailable` saying why not."""
+    returns its brain step's FFI target name (its env step's is that and :data:`ENV_SUFFIX`).
+    Raises :class:`NativeUnavailable` saying why not."""
     build = build or default_build()
     if build in _loaded:
         return _loaded[build]
@@ -194,17 +200,22 @@ def load(build: Build | None = None) -> str:
         if build.isa not in runnable_isas():
             raise NativeUnavailable(f"this CPU cannot run the {build.isa} build")
         cxx = compiler()
-        with resources.as_file(resources.files(__package__) / "brain_step.cc") as source:
-            text = source.read_bytes()
+        with ExitStack() as stack:
+            package = resources.files(__package__)
+            sources = [stack.enter_context(resources.as_file(package / n)) for n in SOURCES]
             flags = " ".join((*build.compile_flags, *LINK_FLAGS))
-            parts = [text, flags.encode(), jaxlib.__version__.encode(), cxx.encode()]
+            parts = [p.read_bytes() for p in sources]
+            parts += [flags.encode(), jaxlib.__version__.encode(), cxx.encode()]
             digest = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
             path = cache_dir() / f"hcce_brain_{digest}.so"
             if not path.exists():
-                _compile(source, path, cxx, build)
+                _compile(sources, path, cxx, build)
         lib = ctypes.cdll.LoadLibrary(str(path))
         jax.ffi.register_ffi_target(
             build.target, jax.ffi.pycapsule(lib.HcceBrainStep), platform="cpu"
+        )
+        jax.ffi.register_ffi_target(
+            build.target + ENV_SUFFIX, jax.ffi.pycapsule(lib.HcceEnvStep), platform="cpu"
         )
     except (NativeUnavailable, OSError) as exc:
         _failed[build] = str(exc)

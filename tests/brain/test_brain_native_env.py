@@ -1,0 +1,111 @@
+"""The native env step (read-out, world, measures in one call a step): it follows the XLA
+step's trajectory to float32 rounding over a short lifetime, its accumulators are the XLA
+reducer's bit for bit on the steps it took, its packing round-trips, and it is refused where
+it cannot run."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brain_cases import SPEC, WORLD, genomes, inputs
+
+from hcce.brain import native_env
+from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.neural import native
+from hcce.neural.params import build_params
+from hcce.world.env import reset_batch
+from hcce.world.protocol import NO_CHOICE, EnvParams, is_correct
+
+NATIVE_OK, WHY = native.available()
+needs_native = pytest.mark.skipif(not NATIVE_OK, reason=f"native kernel unavailable: {WHY}")
+
+MCFG = MeasureConfig.for_world(WORLD, wm_agent="A", c_agent="SC", r_agent="A")
+SIZES = {"A": 9, "SC": 4}
+REDUCER = Reducer(
+    init=lambda: init_accumulator(MCFG, SIZES),
+    update=update,
+    finalize=lambda acc: finalize(acc, MCFG),
+)
+
+
+# The accumulator itself, not the measures: finalize's arithmetic is XLA's in both loops.
+RAW = replace(REDUCER, finalize=lambda acc: acc)
+
+
+def _run(env: str, seed: int = 3, reducer: Reducer = REDUCER):
+    params = build_params(SPEC, genomes(seed))
+    keys, schedule, lesion = inputs()
+    config = RolloutConfig(world=WORLD, backend="native", record=("A", "SC"), env=env)
+    return jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, reducer, True))
+
+
+@needs_native
+def test_native_env_follows_the_xla_step() -> None:
+    (red_x, (info_x, acts_x)), (red_n, (info_n, acts_n)) = _run("xla"), _run("native")
+    moved = np.abs(np.diff(info_n["pos"], axis=0)).sum()
+    assert moved > 1e-3
+    np.testing.assert_allclose(info_n["pos"], info_x["pos"], atol=2e-5)
+    np.testing.assert_allclose(info_n["heading"], info_x["heading"], atol=2e-5)
+    for field in ("phase", "pair", "k", "choice", "cue_side", "correct_side", "bump"):
+        np.testing.assert_array_equal(info_n[field], info_x[field], err_msg=field)
+    np.testing.assert_allclose(acts_n["A"], acts_x["A"], atol=1e-4)
+    for m in ("E_tr", "E_wm", "E_c", "E_r", "progress", "lean", "bumps", "correct_pairs"):
+        np.testing.assert_allclose(red_n[m], red_x[m], rtol=1e-4, atol=1e-5, err_msg=m)
+
+
+def _info_of(trace: dict) -> list[dict]:
+    """The XLA step's ``info`` per step, rebuilt from a trace (what the measures read)."""
+    k, choice = trace["k"], trace["choice"]
+    before = np.concatenate([np.full_like(choice[:1], NO_CHOICE), choice[:-1]])
+    chose = (choice != NO_CHOICE) & ((k == 0) | (before == NO_CHOICE))
+    rewarded = np.asarray(is_correct(choice, trace["correct_side"]))
+    steps = []
+    for t in range(k.shape[0]):
+        steps.append(
+            {
+                **{f: trace[f][t] for f in ("pair", "phase", "cue_side", "correct_side")},
+                **{f: trace[f][t] for f in ("choice", "reward", "bump", "progress", "pos")},
+                "chose": chose[t],
+                "rewarded": rewarded[t],
+                "pair_end": k[t] == WORLD.pair_steps - 1,
+            }
+        )
+    return steps
+
+
+@needs_native
+def test_native_accumulators_are_the_xla_reducers_on_the_same_steps() -> None:
+    native_acc, (info, acts) = _run("native", reducer=RAW)
+    acc = jax.vmap(lambda _: REDUCER.init())(jnp.arange(acts["A"].shape[1]))
+    step = jax.jit(jax.vmap(update))
+    for t, record in enumerate(_info_of(info)):
+        acc = step(acc, record, {a: acts[a][t] for a in ("A", "SC")})
+    oracle = jax.device_get(acc)
+    assert oracle.wm.sums.max() > 0 and oracle.bumps.max() > 0  # steps were measured
+    jax.tree.map(np.testing.assert_array_equal, native_acc, oracle)
+
+
+def test_packing_round_trips() -> None:
+    keys, schedule, _ = inputs()
+    _, env = reset_batch(keys, EnvParams(schedule), WORLD)
+    env = replace(env, t=env.t + 7, choice=env.choice + 1, bump=~env.bump, progress=env.pos[:, 0])
+    back = native_env.unpack_env(*native_env.pack_env(env), env)
+    jax.tree.map(np.testing.assert_array_equal, back, env)
+    assert jax.tree.map(lambda x: x.dtype, back) == jax.tree.map(lambda x: x.dtype, env)
+    rng = np.random.default_rng(0)
+    empty = init_accumulator(MCFG, SIZES, batch=4)
+    acc = jax.tree.map(lambda x: jnp.asarray(rng.integers(0, 5, x.shape)).astype(x.dtype), empty)
+    back = native_env.unpack_acc(*native_env.pack_acc(acc), acc)
+    jax.tree.map(np.testing.assert_array_equal, back, acc)
+
+
+def test_native_env_is_refused_where_it_cannot_run() -> None:
+    with pytest.raises(ValueError, match="native brain"):
+        RolloutConfig(world=WORLD, backend="jax", env="native")
+    with pytest.raises(ValueError, match="'xla' or 'native'"):
+        RolloutConfig(world=WORLD, backend="native", env="numpy")
