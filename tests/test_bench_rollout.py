@@ -68,7 +68,7 @@ def test_bench_epoch_of_a_run(tmp_path) -> None:
     assert out["assembly_steps_per_s"] > 0 and out["assembly_steps_per_s_tiles_only"] > 0
     # the native env step: its own last bits, the same measures to float32 rounding here
     assert out["assembly_steps_per_s_native_env"] > 0
-    assert 0.0 <= out["native_env_max_measure_diff"] < 1e-3
+    assert 0.0 <= out["native_env_max_pattern_diff"] < 1e-3
 
 
 def test_bench_epoch_needs_a_run(tmp_path) -> None:

@@ -1,7 +1,7 @@
-"""The native env step (read-out, world, measures in one call a step): it follows the XLA
-step's trajectory to float32 rounding over a short lifetime, its accumulators are the XLA
-reducer's bit for bit on the steps it took, its packing round-trips, and it is refused where
-it cannot run."""
+"""The native env step (read-out, world, measures in native code): it follows the XLA step's
+trajectory to float32 rounding over a short lifetime, its accumulators are the XLA reducer's
+bit for bit on the steps it took, a whole lifetime in one call equals one call a step, its
+packing round-trips, and it is refused where it cannot run."""
 
 from __future__ import annotations
 
@@ -88,6 +88,24 @@ def test_native_accumulators_are_the_xla_reducers_on_the_same_steps() -> None:
     oracle = jax.device_get(acc)
     assert oracle.wm.sums.max() > 0 and oracle.bumps.max() > 0  # steps were measured
     jax.tree.map(np.testing.assert_array_equal, native_acc, oracle)
+
+
+@needs_native
+def test_a_lifetime_in_one_call_equals_one_call_a_step() -> None:
+    # Without a trace the whole scan is one call (brain and env steps in C++); a trace takes
+    # a brain call and an env call a step. The same arithmetic, so the same bits.
+    params = build_params(SPEC, genomes(5))
+    keys, schedule, lesion = inputs()
+    config = RolloutConfig(world=WORLD, backend="native", record=("A", "SC"), env="native")
+    whole, _ = jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, RAW, False))
+    stepped, _ = jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, RAW, True))
+    assert whole.wm.sums.max() > 0
+    jax.tree.map(np.testing.assert_array_equal, whole, stepped)
+    # and in scans of 2 robots one after the other (a robot's numbers are its own)
+    split, _ = jax.device_get(
+        lifetimes_jit(params, keys, schedule, lesion, replace(config, sub_batch=2), RAW, False)
+    )
+    jax.tree.map(np.testing.assert_array_equal, split, whole)
 
 
 def test_packing_round_trips() -> None:

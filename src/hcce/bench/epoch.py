@@ -72,6 +72,7 @@ def group_share(exp, chunks: list[dict]) -> float:
 
 
 def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
+    from hcce.brain.measures import MEASURES
     from hcce.coevo.engine import batch_chunks
     from hcce.experiments.evaluator import Evaluator
     from hcce.neural.native import load
@@ -93,7 +94,7 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
         jax.block_until_ready(evaluate(parts[0], key))
     seconds = {name: [] for name in evaluators}
     digests = {name: [] for name in evaluators}
-    gap = 0.0  # the largest difference of a scalar measure, native env against the XLA step
+    gap = 0.0  # the largest difference of a pattern measure, native env against the XLA step
     for part in parts:  # alternate the variants chunk by chunk: all see the same machine
         outs = {}
         for name, evaluate in evaluators.items():
@@ -102,8 +103,9 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
             seconds[name].append(time.perf_counter() - start)
             digests[name].append(_digest(outs[name]))
         for task, ms in outs["groups"].items():
-            for m, v in ms.items():
-                gap = max(gap, float(np.max(np.abs(outs["native_env"][task][m] - v))))
+            for m in MEASURES:
+                if m in ms:
+                    gap = max(gap, float(np.max(np.abs(outs["native_env"][task][m] - ms[m]))))
     steps = size * len(exp.tasks) * ev.lifetimes * exp.world.lifetime_steps
     rate = {name: steps * len(s) / sum(s) for name, s in seconds.items()}
     n_eval = len(next(iter(batch.values())))
@@ -119,7 +121,7 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
         "assembly_steps_per_s_native_env": rate["native_env"],
         "group_ratio": rate["groups"] / rate["tiles"],
         "native_env_ratio": rate["native_env"] / rate["groups"],
-        "native_env_max_measure_diff": gap,
+        "native_env_max_pattern_diff": gap,
         "group_share": group_share(exp, parts),
         "identical": digests["groups"] == digests["tiles"],
         "epoch_seconds": epoch_s["groups"],
@@ -151,7 +153,7 @@ def run(
     table.add_row("group path, native env step", f"{out['assembly_steps_per_s_native_env']:,.0f}")
     console.print(table)
     for key in ("group_ratio", "group_share", "identical", "native_env_ratio",
-                "native_env_max_measure_diff", "chunks_timed", "epoch_seconds",
+                "native_env_max_pattern_diff", "chunks_timed", "epoch_seconds",
                 "projected_run_minutes", "projected_run_minutes_native_env"):  # fmt: skip
         value = out[key]
         console.print(f"  {key}: {value:.4g}" if isinstance(value, float) else f"  {key}: {value}")

@@ -1,11 +1,13 @@
-"""The closed loop's work outside the brain as one native call a step (``env_step.cc``).
+"""The closed loop's work outside the brain in native code (``env_world.h``).
 
 A step of :func:`hcce.brain.rollout.lifetimes` on XLA:CPU runs the motor read-out, the world
 step (docs/model.md §4) and the measures' update (§5) as some sixty small fused loops over a
-scan's 16 robots. :func:`env_step` does the same for all of them in one FFI call, reading the
-native kernel's activations where they lie: the read-out (``motor_from_motor_agent``), the
-world step with the next observation (``hcce.world.env.step_noisy``) and the accumulators
-(``hcce.brain.measures.update``), in their order, float32.
+scan's 16 robots. The kernel library does the same in C++, reading the native kernel's
+activations where they lie: the read-out (``motor_from_motor_agent``), the world step with
+the next observation (``hcce.world.env.step_noisy``) and the accumulators
+(``hcce.brain.measures.update``), in their order, float32. :func:`closed_loop` runs a whole
+lifetime, brain steps included, in one FFI call; :func:`env_step` one step after a brain
+step (for traces, which record every step). Both do the same arithmetic: the same bits.
 
 Its numbers are its own, not XLA's: sines and cosines come from the kernel library's own
 polynomials, and no product is fused into an add that the source does not write as one.
@@ -28,7 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from hcce.brain.measures import Acc, ChoiceAcc, PatternAcc
-from hcce.neural.native.build import ENV_SUFFIX, Build, load
+from hcce.neural.native.build import ENV_SUFFIX, LOOP_SUFFIX, Build, load
+from hcce.neural.native.step import NativeParams, NativeState
 from hcce.neural.network import readout_weights
 from hcce.world.config import WorldConfig
 from hcce.world.env import EnvState
@@ -257,3 +260,51 @@ def trace_fields(record: jax.Array) -> dict[str, jax.Array]:
     for j, (name, dtype) in enumerate(TRACE_DTYPES.items()):
         out[name] = record[:, 2 + j].astype(dtype)
     return out
+
+
+def closed_loop(
+    consts: EnvConstants,
+    nparams: NativeParams,
+    nstate: NativeState,
+    lesion: jax.Array,
+    schedule: jax.Array,
+    noise: jax.Array,
+    obs: jax.Array,
+    packed: tuple[jax.Array, jax.Array, jax.Array, jax.Array],
+    threads: int,
+    build: Build | None = None,
+):
+    """``noise.shape[0]`` steps of the whole closed loop in one call: per step the native brain
+    step (``hcce.neural.native.native_step``) from the observation, then :func:`env_step`'s
+    work; the same numbers as a scan of the two, without the scan. ``noise [steps, G, 24]``,
+    ``obs [B, 24]`` the first observation. Returns the brain state and ``packed`` after the
+    last step."""
+    target = load(build) + LOOP_SUFFIX
+    layout = nparams.layout
+    state = (nstate.weights, nstate.acts, *packed)
+    shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
+    aliases = {5: 0, 6: 1, 11: 2, 12: 3, 13: 4, 14: 5}
+    call = jax.ffi.ffi_call(target, shapes, input_output_aliases=aliases)
+    weights, acts, *new = call(
+        nparams.consts,
+        nparams.cols,
+        nparams.counts,
+        nparams.modes,
+        nparams.rows,
+        nstate.weights,
+        nstate.acts,
+        lesion.astype(jnp.float32),
+        schedule.astype(jnp.int32),
+        noise.astype(jnp.float32),
+        obs.astype(jnp.float32),
+        *packed,
+        agent_meta=np.asarray(layout.agent_meta, np.int64),
+        link_meta=np.asarray(layout.link_meta, np.int64),
+        learn=np.int64(1),
+        threads=np.int64(threads),
+        vector=np.int64(layout.vector),
+        world=consts.world,
+        sizes=consts.sizes,
+        readout=consts.readout,
+    )
+    return NativeState(weights=weights, acts=acts), tuple(new)

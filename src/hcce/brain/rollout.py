@@ -83,9 +83,9 @@ class RolloutConfig:
     # then meaningless; the record returned is the final carry, so nothing is dead code.
     ablate: tuple[str, ...] = ()
     # The step outside the brain (read-out, world, measures): "xla", the JAX code compiled as
-    # the rest of the scan; or "native", one call into the kernel library a step
+    # the rest of the scan; or "native", C++ in the kernel library, a whole scan in one call
     # (hcce.brain.native_env: its own last bits, so its own trajectories). "native" needs the
-    # native brain and a reducer; a traced or ablated rollout runs the XLA step.
+    # native brain and a reducer; an ablated rollout runs the XLA step.
     env: str = "xla"
 
     def __post_init__(self) -> None:
@@ -230,23 +230,30 @@ def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
 def _native_env_scan(
     ops, prepared, brain, env, acc, obs, noise, lesion, schedule, config, reducer, trace
 ):
-    """The scan with the step outside the brain in one native call (hcce.brain.native_env)."""
+    """The lifetime with the step outside the brain native (hcce.brain.native_env): one call
+    for the whole scan, or, for a trace, a scan of a brain call and an env call a step (the
+    same numbers bit for bit)."""
     from hcce.brain import native_env
 
     consts = native_env.env_constants(config.world, prepared.spec, prepared.layout, acc.config)
     packed = (*native_env.pack_env(env), *native_env.pack_acc(acc))
 
-    def body(carry, noise_t):
+    if not trace:  # the whole lifetime in one call
+        threads = config.threads or default_threads()
+        _, packed = native_env.closed_loop(
+            consts, prepared, brain, lesion, schedule, noise, obs, packed, threads
+        )
+        acc = native_env.unpack_acc(*packed[2:], acc)
+        return jax.vmap(reducer.finalize)(acc), None
+
+    def body(carry, noise_t):  # a trace: one call a step, recording each
         brain, packed, obs = carry
         brain = ops.step(prepared, brain, obs, lesion)
         packed, obs, record = native_env.env_step(
             consts, brain.acts, lesion, schedule, noise_t, packed
         )
-        out = None
-        if trace:
-            acts = ops.excitatory_many(prepared, brain, config.record)
-            out = (native_env.trace_fields(record), acts)
-        return (brain, packed, obs), out
+        acts = ops.excitatory_many(prepared, brain, config.record)
+        return (brain, packed, obs), (native_env.trace_fields(record), acts)
 
     (brain, packed, obs), record = jax.lax.scan(body, (brain, packed, obs), noise)
     acc = native_env.unpack_acc(*packed[2:], acc)

@@ -45,10 +45,12 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <string>
 #include <vector>
 
 #include <immintrin.h>
 
+#include "env_world.h"
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -647,6 +649,96 @@ struct Kernel {
   }
 };
 
+// The agents and buffer sizes of a call, from its attributes and buffers' shapes.
+struct Shape {
+  std::vector<Agent> agents;
+  int64_t batch, n_const, n_w, n_act, n_agents, n_counts, n_e_total, max_pre, max_region;
+  int64_t max_tiles, vector;
+};
+
+const char* shape_of(const ffi::Buffer<ffi::F32>& consts, const ffi::Buffer<ffi::S16>& cols,
+                     const ffi::Buffer<ffi::S32>& counts, const ffi::Buffer<ffi::S32>& modes,
+                     const ffi::Buffer<ffi::S16>& rows, const ffi::Buffer<ffi::F32>& weights_in,
+                     const ffi::Buffer<ffi::F32>& acts_in, const ffi::Buffer<ffi::F32>& lesion,
+                     ffi::Span<const int64_t> agent_meta, int64_t vector, Shape& sh) {
+  if (vector != 4 && vector != 8 && vector != 16) return "vector must be 4, 8 or 16";
+  const auto dims = consts.dimensions();
+  if (dims.size() != 2) return "consts must be [batch, n]";
+  sh.batch = dims[0], sh.n_const = dims[1], sh.vector = vector;
+  sh.n_w = weights_in.dimensions()[1], sh.n_act = acts_in.dimensions()[1];
+  sh.n_agents = lesion.dimensions()[1], sh.n_counts = counts.dimensions()[1];
+  if (static_cast<int64_t>(agent_meta.size()) != kAgentMeta * sh.n_agents)
+    return "agent_meta does not match lesion";
+  if (cols.dimensions()[1] != sh.n_w) return "cols do not match the weights";
+  if (modes.dimensions()[1] != sh.n_agents) return "modes do not match the agents";
+  if (rows.dimensions()[1] != sh.n_act) return "rows do not match the activations";
+  sh.agents.resize(sh.n_agents);
+  int64_t tiles = 0;
+  sh.n_e_total = sh.max_pre = sh.max_region = sh.max_tiles = 0;
+  for (int64_t a = 0; a < sh.n_agents; ++a) {
+    const int64_t* m = &agent_meta[kAgentMeta * a];
+    sh.agents[a] = Agent{m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], sh.n_e_total, tiles};
+    sh.n_e_total += m[0];
+    sh.max_pre = std::max(sh.max_pre, m[0] + m[1] + m[2]);
+    const int64_t agent_tiles = (m[0] + vector - 1) / vector + (m[1] + vector - 1) / vector;
+    tiles += agent_tiles;
+    sh.max_tiles = std::max(sh.max_tiles, agent_tiles);
+    sh.max_region = std::max(sh.max_region, agent_tiles * vector * (m[0] + m[1] + m[2]));
+  }
+  if (sh.n_counts != 3 * tiles) return "counts do not match the tiles";
+  return nullptr;
+}
+
+// One brain step of every group this thread is handed (inside a parallel region): sensors
+// row b at sensors + b * n_sens.
+void step_groups(const Shape& sh, const ffi::Buffer<ffi::F32>& consts,
+                 const ffi::Buffer<ffi::S16>& cols, const ffi::Buffer<ffi::S32>& counts,
+                 const ffi::Buffer<ffi::S32>& modes, const ffi::Buffer<ffi::S16>& rows,
+                 const ffi::Buffer<ffi::F32>& lesion, float* w, float* act, const float* sensors,
+                 int64_t n_sens, ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
+  const int64_t vector = sh.vector, groups = (sh.batch + vector - 1) / vector;
+  Assembly lanes[16];
+  // Assemblies differ in how many synapses are live: hand groups out one at a time.
+#pragma omp for schedule(dynamic, 1)
+  for (int64_t group = 0; group < groups; ++group) {
+    const int n_lanes = static_cast<int>(std::min<int64_t>(vector, sh.batch - group * vector));
+    for (int l = 0; l < n_lanes; ++l) {
+      const int64_t b = group * vector + l;
+      lanes[l] = Assembly{consts.typed_data() + b * sh.n_const, cols.typed_data() + b * sh.n_w,
+                          counts.typed_data() + b * sh.n_counts, w + b * sh.n_w,
+                          act + b * sh.n_act, sensors + b * n_sens,
+                          lesion.typed_data() + b * sh.n_agents,
+                          modes.typed_data() + b * sh.n_agents, rows.typed_data() + b * sh.n_act};
+    }
+    if (vector == 4)
+      Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+    else if (vector == 8)
+      Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+    else
+      Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+  }
+}
+
+// xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V].
+// Kept per thread from call to call (a closed loop calls this every step, with the same
+// sizes): resized, not allocated and zeroed each time. Every value the kernel reads from
+// scratch it wrote earlier in the same call, so what a buffer held before does not matter.
+Scratch& thread_scratch(const Shape& sh, int64_t n_sens) {
+  static thread_local Scratch s;
+  const int64_t vector = sh.vector;
+  s.outputs.resize((sh.n_e_total + n_sens) * vector);
+  s.pre.resize(sh.max_pre);
+  s.xs.resize(std::max(sh.max_region, sh.max_pre * vector));
+  s.tile_vecs.resize(sh.max_tiles * vector * vector);
+  s.counts.resize(sh.n_counts * vector);
+  return s;
+}
+
+int thread_count(const Shape& sh, int64_t threads) {
+  const int64_t groups = (sh.batch + sh.vector - 1) / sh.vector;
+  return static_cast<int>(std::max<int64_t>(1, std::min(threads, groups)));
+}
+
 ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
                          ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::S32> modes,
                          ffi::Buffer<ffi::S16> rows,
@@ -657,76 +749,93 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
                          ffi::Span<const int64_t> agent_meta,
                          ffi::Span<const int64_t> link_meta, int64_t learn, int64_t threads,
                          int64_t vector) {
-  if (vector != 4 && vector != 8 && vector != 16)
-    return ffi::Error::InvalidArgument("hcce brain step: vector must be 4, 8 or 16");
-  const auto dims = consts.dimensions();
-  if (dims.size() != 2)
-    return ffi::Error::InvalidArgument("hcce brain step: consts must be [batch, n]");
-  const int64_t batch = dims[0], n_const = dims[1];
-  const int64_t n_w = weights_in.dimensions()[1], n_act = acts_in.dimensions()[1];
-  const int64_t n_sens = sensors.dimensions()[1], n_agents = lesion.dimensions()[1];
-  const int64_t n_counts = counts.dimensions()[1];
-  if (static_cast<int64_t>(agent_meta.size()) != kAgentMeta * n_agents)
-    return ffi::Error::InvalidArgument("hcce brain step: agent_meta does not match lesion");
-  if (cols.dimensions()[1] != n_w)
-    return ffi::Error::InvalidArgument("hcce brain step: cols do not match the weights");
-  if (modes.dimensions()[1] != n_agents)
-    return ffi::Error::InvalidArgument("hcce brain step: modes do not match the agents");
-  if (rows.dimensions()[1] != n_act)
-    return ffi::Error::InvalidArgument("hcce brain step: rows do not match the activations");
-  std::vector<Agent> agents(n_agents);
-  int64_t n_e_total = 0, max_pre = 0, tiles = 0, max_region = 0, max_tiles = 0;
-  for (int64_t a = 0; a < n_agents; ++a) {
-    const int64_t* m = &agent_meta[kAgentMeta * a];
-    agents[a] = Agent{m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], n_e_total, tiles};
-    n_e_total += m[0];
-    max_pre = std::max(max_pre, m[0] + m[1] + m[2]);
-    const int64_t agent_tiles = (m[0] + vector - 1) / vector + (m[1] + vector - 1) / vector;
-    tiles += agent_tiles;
-    max_tiles = std::max(max_tiles, agent_tiles);
-    max_region = std::max(max_region, agent_tiles * vector * (m[0] + m[1] + m[2]));
-  }
-  if (n_counts != 3 * tiles)
-    return ffi::Error::InvalidArgument("hcce brain step: counts do not match the tiles");
+  Shape sh;
+  if (const char* why = shape_of(consts, cols, counts, modes, rows, weights_in, acts_in, lesion,
+                                 agent_meta, vector, sh))
+    return ffi::Error::InvalidArgument(std::string("hcce brain step: ") + why);
+  const int64_t n_sens = sensors.dimensions()[1];
   float* w = weights_out->typed_data();
   float* act = acts_out->typed_data();
   // Without buffer donation XLA hands separate outputs: start them from the inputs.
   if (w != weights_in.typed_data())
-    std::memcpy(w, weights_in.typed_data(), sizeof(float) * batch * n_w);
+    std::memcpy(w, weights_in.typed_data(), sizeof(float) * sh.batch * sh.n_w);
   if (act != acts_in.typed_data())
-    std::memcpy(act, acts_in.typed_data(), sizeof(float) * batch * n_act);
-  const int64_t groups = (batch + vector - 1) / vector;
-#pragma omp parallel num_threads(static_cast<int>(std::max<int64_t>(1, std::min(threads, groups))))
+    std::memcpy(act, acts_in.typed_data(), sizeof(float) * sh.batch * sh.n_act);
+#pragma omp parallel num_threads(thread_count(sh, threads))
   {
-    // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V].
-    // Kept per thread from call to call (a closed loop calls this every step, with the same
-    // sizes): resized, not allocated and zeroed each time. Every value the kernel reads from
-    // scratch it wrote earlier in the same call, so what a buffer held before does not matter.
-    static thread_local Scratch s;
-    s.outputs.resize((n_e_total + n_sens) * vector);
-    s.pre.resize(max_pre);
-    s.xs.resize(std::max(max_region, max_pre * vector));
-    s.tile_vecs.resize(max_tiles * vector * vector);
-    s.counts.resize(n_counts * vector);
-    Assembly lanes[16];
-    // Assemblies differ in how many synapses are live: hand groups out one at a time.
-#pragma omp for schedule(dynamic, 1)
-    for (int64_t group = 0; group < groups; ++group) {
-      const int n_lanes = static_cast<int>(std::min<int64_t>(vector, batch - group * vector));
-      for (int l = 0; l < n_lanes; ++l) {
-        const int64_t b = group * vector + l;
-        lanes[l] = Assembly{consts.typed_data() + b * n_const, cols.typed_data() + b * n_w,
-                            counts.typed_data() + b * n_counts, w + b * n_w,
-                            act + b * n_act, sensors.typed_data() + b * n_sens,
-                            lesion.typed_data() + b * n_agents, modes.typed_data() + b * n_agents,
-                            rows.typed_data() + b * n_act};
-      }
-      if (vector == 4)
-        Kernel<4>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
-      else if (vector == 8)
-        Kernel<8>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
-      else
-        Kernel<16>::step_group(lanes, n_lanes, agents, link_meta, n_sens, learn != 0, s);
+    Scratch& s = thread_scratch(sh, n_sens);
+    step_groups(sh, consts, cols, counts, modes, rows, lesion, w, act, sensors.typed_data(),
+                n_sens, link_meta, learn != 0, s);
+  }
+  return ffi::Error::Success();
+}
+
+// A whole lifetime (or any number of steps) of the closed loop in one call: per step the
+// brain step of every group, then every robot's read-out, world step, measures and next
+// observation (env_world.h). The same arithmetic as a scan of HcceBrainStep and HcceEnvStep
+// calls, so the same numbers bit for bit (tested), without the scan's per-step work.
+ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
+                          ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::S32> modes,
+                          ffi::Buffer<ffi::S16> rows, ffi::Buffer<ffi::F32> weights_in,
+                          ffi::Buffer<ffi::F32> acts_in, ffi::Buffer<ffi::F32> lesion,
+                          ffi::Buffer<ffi::S32> schedule, ffi::Buffer<ffi::F32> noise,
+                          ffi::Buffer<ffi::F32> obs_in, ffi::Buffer<ffi::F32> env_f_in,
+                          ffi::Buffer<ffi::S32> env_i_in, ffi::Buffer<ffi::F32> acc_f_in,
+                          ffi::Buffer<ffi::S32> acc_i_in,
+                          ffi::ResultBuffer<ffi::F32> weights_out,
+                          ffi::ResultBuffer<ffi::F32> acts_out,
+                          ffi::ResultBuffer<ffi::F32> env_f, ffi::ResultBuffer<ffi::S32> env_i,
+                          ffi::ResultBuffer<ffi::F32> acc_f, ffi::ResultBuffer<ffi::S32> acc_i,
+                          ffi::Span<const int64_t> agent_meta,
+                          ffi::Span<const int64_t> link_meta, int64_t learn, int64_t threads,
+                          int64_t vector, ffi::Span<const float> world,
+                          ffi::Span<const int64_t> sizes, ffi::Span<const float> readout) {
+  Shape sh;
+  if (const char* why = shape_of(consts, cols, counts, modes, rows, weights_in, acts_in, lesion,
+                                 agent_meta, vector, sh))
+    return ffi::Error::InvalidArgument(std::string("hcce closed loop: ") + why);
+  hcce_env::Constants k;
+  if (const char* why = hcce_env::parse(world.begin(), world.size(), sizes.begin(), sizes.size(),
+                                        readout.begin(), readout.size(), k))
+    return ffi::Error::InvalidArgument(std::string("hcce closed loop: ") + why);
+  const auto nd = noise.dimensions();
+  const int64_t batch = sh.batch, n_obs = obs_in.dimensions()[1];
+  const int64_t steps = nd[0], groups = nd[1], n_pairs = schedule.dimensions()[1];
+  const int64_t nef = env_f_in.dimensions()[1], nei = env_i_in.dimensions()[1];
+  const int64_t naf = acc_f_in.dimensions()[1], nai = acc_i_in.dimensions()[1];
+  if (nd.size() != 3 || nd[2] != hcce_env::kObs || n_obs != hcce_env::kObs || groups < 1 ||
+      batch % groups != 0 || n_pairs != 2 * k.z.trials || nef != 5 + 3 * n_pairs ||
+      nei != 11 + n_pairs)
+    return ffi::Error::InvalidArgument("hcce closed loop: env buffers do not match the protocol");
+  const int64_t per_group = batch / groups;
+  auto start = [](auto* out, const auto* in, int64_t n) {
+    if (out != in) std::memcpy(out, in, sizeof(*in) * n);
+  };
+  float* w = weights_out->typed_data();
+  float* act = acts_out->typed_data();
+  start(w, weights_in.typed_data(), batch * sh.n_w);
+  start(act, acts_in.typed_data(), batch * sh.n_act);
+  start(env_f->typed_data(), env_f_in.typed_data(), batch * nef);
+  start(env_i->typed_data(), env_i_in.typed_data(), batch * nei);
+  start(acc_f->typed_data(), acc_f_in.typed_data(), batch * naf);
+  start(acc_i->typed_data(), acc_i_in.typed_data(), batch * nai);
+  std::vector<float> obs(obs_in.typed_data(), obs_in.typed_data() + batch * n_obs);
+#pragma omp parallel num_threads(thread_count(sh, threads))
+  {
+    Scratch& s = thread_scratch(sh, n_obs);
+    for (int64_t t = 0; t < steps; ++t) {
+      step_groups(sh, consts, cols, counts, modes, rows, lesion, w, act, obs.data(), n_obs,
+                  link_meta, learn != 0, s);  // ends with a barrier: every brain has stepped
+      const float* noise_t = noise.typed_data() + t * groups * hcce_env::kObs;
+#pragma omp for schedule(static)
+      for (int64_t b = 0; b < batch; ++b)
+        hcce_env::robot_step(k, act + b * sh.n_act,
+                             lesion.typed_data()[b * sh.n_agents + k.z.motor_agent],
+                             schedule.typed_data() + b * n_pairs,
+                             noise_t + (b / per_group) * hcce_env::kObs,
+                             env_f->typed_data() + b * nef, env_i->typed_data() + b * nei,
+                             acc_f->typed_data() + b * naf, acc_i->typed_data() + b * nai,
+                             obs.data() + b * n_obs, nullptr);
     }
   }
   return ffi::Error::Success();
@@ -752,3 +861,35 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceBrainStep, BrainStepImpl,
                                   .Attr<int64_t>("learn")
                                   .Attr<int64_t>("threads")
                                   .Attr<int64_t>("vector"));
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceClosedLoop, ClosedLoopImpl,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // consts
+                                  .Arg<ffi::Buffer<ffi::S16>>()  // cols
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // counts
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // modes
+                                  .Arg<ffi::Buffer<ffi::S16>>()  // rows
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // weights
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // acts
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // lesion
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // schedule
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // noise [steps, G, 24]
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // first observation
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // env_f
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // env_i
+                                  .Arg<ffi::Buffer<ffi::F32>>()  // acc_f
+                                  .Arg<ffi::Buffer<ffi::S32>>()  // acc_i
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Ret<ffi::Buffer<ffi::F32>>()
+                                  .Ret<ffi::Buffer<ffi::S32>>()
+                                  .Attr<ffi::Span<const int64_t>>("agent_meta")
+                                  .Attr<ffi::Span<const int64_t>>("link_meta")
+                                  .Attr<int64_t>("learn")
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("vector")
+                                  .Attr<ffi::Span<const float>>("world")
+                                  .Attr<ffi::Span<const int64_t>>("sizes")
+                                  .Attr<ffi::Span<const float>>("readout"));

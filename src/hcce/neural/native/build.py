@@ -1,6 +1,6 @@
-"""Compile, cache and register the C++ kernels (``brain_step.cc``: the brain step;
-``env_step.cc``: the closed loop's read-out, world step and measures), one build per
-instruction-set level; both sources go into one library.
+"""Compile, cache and register the C++ kernels (``brain_step.cc``: the brain step, and a
+whole closed loop in one call; ``env_step.cc``: the read-out, world step and measures of one
+step, shared through ``env_world.h``), one build per instruction-set level, in one library.
 
 A *build* is the kernel compiled for one named ISA level (``x86-64-v3``: AVX2 + FMA;
 ``x86-64-v4``: AVX-512) with generic tuning, never ``-march=native``: one level's build is the
@@ -60,7 +60,9 @@ BASE_FLAGS = (
 LINK_FLAGS = ("-shared", "-fopenmp")
 TARGET_PREFIX = "hcce_brain_step"
 SOURCES = ("brain_step.cc", "env_step.cc")
+HEADERS = ("env_world.h",)  # included by the sources: part of what a build's digest covers
 ENV_SUFFIX = "_env"  # the env step's FFI target: the build's target name and this
+LOOP_SUFFIX = "_loop"  # the whole closed loop's (brain and env steps, many steps a call)
 
 
 class NativeUnavailable(HcceError, RuntimeError):
@@ -202,9 +204,11 @@ def load(build: Build | None = None) -> str:
         cxx = compiler()
         with ExitStack() as stack:
             package = resources.files(__package__)
-            sources = [stack.enter_context(resources.as_file(package / n)) for n in SOURCES]
+            files = [stack.enter_context(resources.as_file(package / n)) for n in SOURCES]
+            sources = files[: len(SOURCES)]
+            files += [stack.enter_context(resources.as_file(package / n)) for n in HEADERS]
             flags = " ".join((*build.compile_flags, *LINK_FLAGS))
-            parts = [p.read_bytes() for p in sources]
+            parts = [p.read_bytes() for p in files]
             parts += [flags.encode(), jaxlib.__version__.encode(), cxx.encode()]
             digest = hashlib.sha256(b"\0".join(parts)).hexdigest()[:16]
             path = cache_dir() / f"hcce_brain_{digest}.so"
@@ -216,6 +220,9 @@ def load(build: Build | None = None) -> str:
         )
         jax.ffi.register_ffi_target(
             build.target + ENV_SUFFIX, jax.ffi.pycapsule(lib.HcceEnvStep), platform="cpu"
+        )
+        jax.ffi.register_ffi_target(
+            build.target + LOOP_SUFFIX, jax.ffi.pycapsule(lib.HcceClosedLoop), platform="cpu"
         )
     except (NativeUnavailable, OSError) as exc:
         _failed[build] = str(exc)
