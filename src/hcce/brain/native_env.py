@@ -31,7 +31,12 @@ import numpy as np
 
 from hcce.brain.measures import Acc, ChoiceAcc, PatternAcc
 from hcce.neural.native.build import ENV_SUFFIX, LOOP_SUFFIX, Build, load
-from hcce.neural.native.step import NativeParams, NativeState
+from hcce.neural.native.step import (
+    NativeParams,
+    NativeState,
+    kernel_attributes,
+    kernel_buffers,
+)
 from hcce.neural.network import readout_weights
 from hcce.world.config import WorldConfig
 from hcce.world.env import EnvState
@@ -280,29 +285,18 @@ def closed_loop(
     ``obs [B, 24]`` the first observation. Returns the brain state and ``packed`` after the
     last step."""
     target = load(build) + LOOP_SUFFIX
-    layout = nparams.layout
     state = (nstate.weights, nstate.acts, *packed)
     shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state)
     aliases = {5: 0, 6: 1, 11: 2, 12: 3, 13: 4, 14: 5}
     call = jax.ffi.ffi_call(target, shapes, input_output_aliases=aliases)
     weights, acts, *new = call(
-        nparams.consts,
-        nparams.cols,
-        nparams.counts,
-        nparams.modes,
-        nparams.rows,
-        nstate.weights,
-        nstate.acts,
+        *kernel_buffers(nparams, nstate),
         lesion.astype(jnp.float32),
         schedule.astype(jnp.int32),
         noise.astype(jnp.float32),
         obs.astype(jnp.float32),
         *packed,
-        agent_meta=np.asarray(layout.agent_meta, np.int64),
-        link_meta=np.asarray(layout.link_meta, np.int64),
-        learn=np.int64(1),
-        threads=np.int64(threads),
-        vector=np.int64(layout.vector),
+        **kernel_attributes(nparams.layout, True, threads),
         world=consts.world,
         sizes=consts.sizes,
         readout=consts.readout,

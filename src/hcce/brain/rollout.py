@@ -238,14 +238,6 @@ def _native_env_scan(
     consts = native_env.env_constants(config.world, prepared.spec, prepared.layout, acc.config)
     packed = (*native_env.pack_env(env), *native_env.pack_acc(acc))
 
-    if not trace:  # the whole lifetime in one call
-        threads = config.threads or default_threads()
-        _, packed = native_env.closed_loop(
-            consts, prepared, brain, lesion, schedule, noise, obs, packed, threads
-        )
-        acc = native_env.unpack_acc(*packed[2:], acc)
-        return jax.vmap(reducer.finalize)(acc), None
-
     def body(carry, noise_t):  # a trace: one call a step, recording each
         brain, packed, obs = carry
         brain = ops.step(prepared, brain, obs, lesion)
@@ -255,7 +247,14 @@ def _native_env_scan(
         acts = ops.excitatory_many(prepared, brain, config.record)
         return (brain, packed, obs), (native_env.trace_fields(record), acts)
 
-    (brain, packed, obs), record = jax.lax.scan(body, (brain, packed, obs), noise)
+    if trace:
+        (_, packed, _), record = jax.lax.scan(body, (brain, packed, obs), noise)
+    else:  # the whole lifetime in one call
+        threads = config.threads or default_threads()
+        _, packed = native_env.closed_loop(
+            consts, prepared, brain, lesion, schedule, noise, obs, packed, threads
+        )
+        record = None
     acc = native_env.unpack_acc(*packed[2:], acc)
     return jax.vmap(reducer.finalize)(acc), record
 

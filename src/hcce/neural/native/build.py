@@ -191,7 +191,8 @@ def default_build() -> Build:
 
 def load(build: Build | None = None) -> str:
     """Build (if needed), load and register one kernel build (default: :func:`default_build`);
-    returns its brain step's FFI target name (its env step's is that and :data:`ENV_SUFFIX`).
+    returns its brain step's FFI target name (its env step's and closed loop's are that and
+    :data:`ENV_SUFFIX`, :data:`LOOP_SUFFIX`).
     Raises :class:`NativeUnavailable` saying why not."""
     build = build or default_build()
     if build in _loaded:
@@ -204,9 +205,9 @@ def load(build: Build | None = None) -> str:
         cxx = compiler()
         with ExitStack() as stack:
             package = resources.files(__package__)
-            files = [stack.enter_context(resources.as_file(package / n)) for n in SOURCES]
+            names = (*SOURCES, *HEADERS)
+            files = [stack.enter_context(resources.as_file(package / n)) for n in names]
             sources = files[: len(SOURCES)]
-            files += [stack.enter_context(resources.as_file(package / n)) for n in HEADERS]
             flags = " ".join((*build.compile_flags, *LINK_FLAGS))
             parts = [p.read_bytes() for p in files]
             parts += [flags.encode(), jaxlib.__version__.encode(), cxx.encode()]

@@ -453,22 +453,30 @@ def native_step(
         input_output_aliases={5: 0, 6: 1},
     )
     weights, acts = call(
-        nparams.consts,
-        nparams.cols,
-        nparams.counts,
-        nparams.modes,
-        nparams.rows,
-        nstate.weights,
-        nstate.acts,
+        *kernel_buffers(nparams, nstate),
         sensors.astype(jnp.float32),
         lesion.astype(jnp.float32),
+        **kernel_attributes(layout, learn, threads or default_threads()),
+    )
+    return NativeState(weights=weights, acts=acts)
+
+
+def kernel_buffers(nparams: NativeParams, nstate: NativeState) -> tuple[jax.Array, ...]:
+    """The first seven operands of every kernel call (the brain step, the closed loop): the
+    layout's buffers, then the state (operands 5 and 6, which the call updates in place)."""
+    p = nparams
+    return (p.consts, p.cols, p.counts, p.modes, p.rows, nstate.weights, nstate.acts)
+
+
+def kernel_attributes(layout: TileLayout, learn: bool, threads: int) -> dict:
+    """The brain's attributes of every kernel call."""
+    return dict(
         agent_meta=np.asarray(layout.agent_meta, np.int64),
         link_meta=np.asarray(layout.link_meta, np.int64),
         learn=np.int64(learn),
-        threads=np.int64(threads or default_threads()),
+        threads=np.int64(threads),
         vector=np.int64(layout.vector),
     )
-    return NativeState(weights=weights, acts=acts)
 
 
 def native_outputs(nparams: NativeParams, nstate: NativeState, agent: str) -> jax.Array:
