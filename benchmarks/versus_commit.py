@@ -2,6 +2,8 @@
 (or another benchmark that prints JSON) run alternately by both, the median ratio printed.
 
     python benchmarks/versus_commit.py 3689242              # closed loop, 3 pairs
+    python benchmarks/versus_commit.py 3689242 --key assembly_steps_per_s_native_env \
+        --base-key assembly_steps_per_s                     # this side's native env step
     python benchmarks/versus_commit.py HEAD~3 --pairs 5 --key epoch_seconds --lower-is-better \
         -- epoch --run runs/redesign-pm-t12 --chunks 4    # a real run's next epoch
 
@@ -58,6 +60,9 @@ def main() -> None:
     parser.add_argument("rev", help="the commit to compare against (B)")
     parser.add_argument("--pairs", type=int, default=3, help="A/B pairs to run")
     parser.add_argument("--key", default="assembly_steps_per_s", help="JSON key to compare")
+    parser.add_argument(
+        "--base-key", help="JSON key read from REV's output (default: --key), for a key REV lacks"
+    )
     parser.add_argument("--lower-is-better", action="store_true", help="e.g. for seconds")
     # Everything after "--" goes to hcce bench as it is (argparse would read its options).
     argv = sys.argv[1:]
@@ -71,9 +76,10 @@ def main() -> None:
         for name, tree in sides.items():
             load = os.getloadavg()[0]
             start = time.perf_counter()
-            values[name] = float(bench(tree, opts.bench_args)[opts.key])
+            key = opts.key if tree == ROOT else (opts.base_key or opts.key)
+            values[name] = float(bench(tree, opts.bench_args)[key])
             took = time.perf_counter() - start
-            print(f"pair {pair + 1} {name:>14}: {opts.key} {values[name]:,.1f} "
+            print(f"pair {pair + 1} {name:>14}: {key} {values[name]:,.1f} "
                   f"({took:.0f} s, load {load:.2f})", flush=True)  # fmt: skip
         a, b = values["this checkout"], values[opts.rev]
         ratios.append(b / a if opts.lower_is_better else a / b)

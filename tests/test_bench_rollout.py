@@ -45,6 +45,19 @@ def test_bench_quick_json() -> None:
     assert out["shipped_stage2_assembly_steps_per_epoch"] == per_epoch
     minutes = per_epoch / out["assembly_steps_per_s"] * 70 / 60
     assert out["projected_run_minutes_shipped_stage2"] == pytest.approx(minutes, rel=1e-12)
+    # the headline is the XLA env step (the default); the native env step has its own rows
+    fastest = [r for r in out["rows"] if r["path"] == out["path"]]
+    xla_env = [r["steps_per_s"] for r in fastest if r["env"] == "xla"]
+    assert out["assembly_steps_per_s"] == max(xla_env)
+    native_env = [r["steps_per_s"] for r in fastest if r["env"] == "native"]
+    if out["path"] != "native":
+        assert not native_env and out["native_env_ratio"] is None
+        return
+    assert out["assembly_steps_per_s_native_env"] == max(native_env)
+    rate = out["assembly_steps_per_s_native_env"]
+    assert out["native_env_ratio"] == pytest.approx(rate / out["assembly_steps_per_s"])
+    minutes = per_epoch / rate * 70 / 60
+    assert out["projected_run_minutes_shipped_stage2_native_env"] == pytest.approx(minutes)
 
 
 def test_bench_epoch_of_a_run(tmp_path) -> None:

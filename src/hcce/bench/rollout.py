@@ -3,7 +3,9 @@ through whole lifetimes with plasticity and the measure reductions on, as an eva
 
 Measured side by side in one process: rollout throughput at several batch sizes on the
 fastest brain path, split over the host devices as evaluations run (``run_lifetimes``) and on
-one device, and the pure-JAX baseline (the dense masked plastic ``vmap``, one device); the
+one device; where that path is the native kernel, the same batches with the step outside the
+brain in native code too (``[evaluation] env = "native"``, its own last bits); the pure-JAX
+baseline (the dense masked plastic ``vmap``, one device); the
 NumPy reference step of the same network; the machine's fp32 matrix-multiply peak (NumPy) and
 a streaming ceiling (the simplest fused Hebbian update over as many synapses, jitted); compile
 time; peak memory; and a paper-scale epoch of ``redesign`` extrapolated from a measured
@@ -35,6 +37,7 @@ class Row:
     devices: int
     steps_per_s: float
     compile_s: float
+    env: str = "xla"
 
 
 def _setup(batch: int, quick: bool):
@@ -55,12 +58,15 @@ def _setup(batch: int, quick: bool):
     return exp, params, keys, schedule, lesion, make_reducer(exp), measure_config(exp)
 
 
-def time_rollout(path: str, batch: int, quick: bool, devices: int | None = None) -> Row:
-    """One closed-loop configuration; ``devices`` None: all host devices (as evaluations)."""
+def time_rollout(
+    path: str, batch: int, quick: bool, devices: int | None = None, env: str = "xla"
+) -> Row:
+    """One closed-loop configuration; ``devices`` None: all host devices (as evaluations);
+    ``env``: the step outside the brain in XLA or in native code (native path only)."""
     from hcce.brain.rollout import RolloutConfig, run_lifetimes, split_devices
 
     exp, params, keys, schedule, lesion, reducer, mcfg = _setup(batch, quick)
-    config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
+    config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents, env=env)
     n = split_devices(batch, 1, devices)
     run = lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer, devices=n)  # noqa: E731
     start = time.perf_counter()
@@ -68,7 +74,7 @@ def time_rollout(path: str, batch: int, quick: bool, devices: int | None = None)
     first = time.perf_counter() - start
     seconds = best_time(run, repeats=1 if quick else 2)
     steps = batch * exp.world.lifetime_steps
-    return Row(path, batch, n, steps / seconds, max(first - seconds, 0.0))
+    return Row(path, batch, n, steps / seconds, max(first - seconds, 0.0), env)
 
 
 def matmul_peak(n: int) -> float:
@@ -176,6 +182,26 @@ def epoch_projection(rate: float, quick: bool) -> dict[str, float]:
     return out
 
 
+def _rate(row: Row) -> float:
+    return row.steps_per_s
+
+
+def native_env_keys(native_env: Row | None, best: Row) -> dict:
+    """The best native-env row beside the headline (XLA env) row, and the shipped stage 2
+    projected at its rate; None where the native kernel is not the fastest path."""
+    if native_env is None:
+        return {"assembly_steps_per_s_native_env": None, "native_env_ratio": None}
+    projection = shipped_stage2_projection(native_env.steps_per_s)
+    return {
+        "assembly_steps_per_s_native_env": native_env.steps_per_s,
+        "native_env_batch": native_env.batch,
+        "native_env_ratio": native_env.steps_per_s / best.steps_per_s,
+        "projected_run_minutes_shipped_stage2_native_env": projection[
+            "projected_run_minutes_shipped_stage2"
+        ],
+    }
+
+
 def measure(quick: bool) -> dict:
     from hcce.brain.backend import resolve_backend
 
@@ -184,9 +210,13 @@ def measure(quick: bool) -> dict:
     rows = [time_rollout(fastest, b, quick) for b in batches]
     if jax.local_device_count() > 1:  # the same path on one device, for the split's share
         rows.append(time_rollout(fastest, batches[-1] if quick else 64, quick, devices=1))
+    if fastest == "native":  # the closed loop's env step in native code too, same batches
+        rows += [time_rollout(fastest, b, quick, env="native") for b in batches]
     if fastest != "jax":  # the straightforward dense masked plastic vmap, same run
         rows.append(time_rollout("jax", batches[-1] if quick else 64, quick, devices=1))
-    best = max((r for r in rows if r.path == fastest), key=lambda r: r.steps_per_s)
+    # the headline is the default experiment's step (env = "xla"), as at earlier commits
+    best = max((r for r in rows if r.path == fastest and r.env == "xla"), key=_rate)
+    native_env = max((r for r in rows if r.env == "native"), key=_rate, default=None)
     baseline = next(r for r in rows if r.path == "jax" and r.devices == 1)
     from hcce.bench.models import stage2_spec
 
@@ -222,6 +252,7 @@ def measure(quick: bool) -> dict:
         **shipped_stage2_projection(best.steps_per_s),
         # share of a step (at the best batch) in the kernel, the world, the measures, the rest
         "step_shares": shares,
+        **native_env_keys(native_env, best),
         "compile_seconds": best.compile_s,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "quick": quick,
@@ -236,11 +267,12 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
         return out
     console = console or Console()
     table = Table(title="closed-loop rollout, stage-2 model (plasticity and measures on)")
-    for col in ("brain", "B", "devices", "assembly-steps/s", "compile s"):
+    for col in ("brain", "env", "B", "devices", "assembly-steps/s", "compile s"):
         table.add_column(col, justify="right")
     for r in out["rows"]:
         table.add_row(
             r["path"],
+            r["env"],
             str(r["batch"]),
             str(r["devices"]),
             f"{r['steps_per_s']:,.0f}",
@@ -254,6 +286,14 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
                 "projected_run_minutes_shipped_stage2", "compile_seconds",
                 "peak_memory_mb"):  # fmt: skip
         console.print(f"  {key}: {out[key]:.4g}")
+    if out["native_env_ratio"] is not None:
+        console.print(
+            f'  with env = "native" (B = {out["native_env_batch"]}): '
+            f"{out['assembly_steps_per_s_native_env']:,.0f} assembly-steps/s, "
+            f"{out['native_env_ratio']:.2f}x the XLA env step; shipped stage 2 projected to "
+            f"{out['projected_run_minutes_shipped_stage2_native_env']:.0f} min",
+            highlight=False,
+        )
     sh = out["step_shares"]
     if sh is not None:
         console.print(
