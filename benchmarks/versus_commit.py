@@ -70,23 +70,31 @@ def main() -> None:
     opts = parser.parse_args(argv[:cut])
     opts.bench_args = argv[cut + 1 :]
     sides = {"this checkout": ROOT, opts.rev: worktree(opts.rev)}
-    ratios = []
+    ratios, same_key = [], []
     for pair in range(opts.pairs):
-        values = {}
+        values, outs = {}, {}
         for name, tree in sides.items():
             load = os.getloadavg()[0]
             start = time.perf_counter()
             key = opts.key if tree == ROOT else (opts.base_key or opts.key)
-            values[name] = float(bench(tree, opts.bench_args)[key])
+            outs[name] = bench(tree, opts.bench_args)
+            values[name] = float(outs[name][key])
             took = time.perf_counter() - start
             print(f"pair {pair + 1} {name:>14}: {key} {values[name]:,.1f} "
                   f"({took:.0f} s, load {load:.2f})", flush=True)  # fmt: skip
         a, b = values["this checkout"], values[opts.rev]
         ratios.append(b / a if opts.lower_is_better else a / b)
         print(f"pair {pair + 1} ratio this/{opts.rev}: {ratios[-1]:.3f}", flush=True)
+        if opts.base_key and opts.base_key != opts.key:  # the same key on both sides too
+            a = float(outs["this checkout"][opts.base_key])
+            same_key.append(b / a if opts.lower_is_better else a / b)
+            print(f"pair {pair + 1} ratio this/{opts.rev} in {opts.base_key} on both sides: "
+                  f"{same_key[-1]:.3f}", flush=True)  # fmt: skip
     median, low, high = statistics.median(ratios), min(ratios), max(ratios)
     print(f"median ratio this checkout / {opts.rev} over {len(ratios)} pairs: {median:.3f}")
     print(f"(min {low:.3f}, max {high:.3f})")
+    if same_key:
+        print(f"median ratio in {opts.base_key} on both sides: {statistics.median(same_key):.3f}")
 
 
 if __name__ == "__main__":
