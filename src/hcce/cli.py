@@ -728,6 +728,58 @@ def study_report(
     _print_study(spec, study_dir, data)
 
 
+@study_app.command("compare")
+@friendly
+def study_compare(
+    study_a: Path = typer.Argument(..., help="a study directory (A)"),
+    study_b: Path = typer.Argument(..., help="a study directory of the same stages (B)"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
+) -> None:
+    """Two studies seed by seed: success rates and paired outcomes, the best score so far at
+    the last epoch both reached, and the checks both ran, each with an exact sign test."""
+    from hcce.experiments.study import load_study_dir
+    from hcce.experiments.study_compare import compare
+
+    spec_a, spec_b = load_study_dir(study_a), load_study_dir(study_b)
+    data = compare(spec_a, study_a, spec_b, study_b)
+    if not data["stages"] or not data["seeds"]:
+        raise _fail(f"{study_a} and {study_b} share no stage name and seed: nothing to compare")
+    if as_json:
+        print(json.dumps(data))
+        return
+    for stage, got in data["stages"].items():
+        table = Table(title=f"{stage}: A = {study_a}, B = {study_b}")
+        for column in ("seed", "A", "B", "best so far (A / B, at epoch)", "checks (A / B)"):
+            table.add_column(column, overflow="fold")
+        for p in got["pairs"]:
+            best = (f"{p['best_a']:.4g} / {p['best_b']:.4g} at {p['common_epoch']}"
+                    if "common_epoch" in p else "")  # fmt: skip
+            checks = "; ".join(
+                f"{e}: " + ", ".join(f"{n} {v['a'][n]:.2f}/{v['b'].get(n, float('nan')):.2f}"
+                                     for n in v["a"])
+                for e, v in p["checks"].items()
+            )  # fmt: skip
+            table.add_row(str(p["seed"]), f"{p['outcome_a']} ({p['epochs_a']} epochs)",
+                          f"{p['outcome_b']} ({p['epochs_b']} epochs)", best, checks)  # fmt: skip
+        console.print(table)
+        for side in ("a", "b"):
+            rate = got["rates"][side]
+            low, high = rate["wilson95"]
+            console.print(f"  {side.upper()}: {rate['met']}/{rate['runs']} met "
+                          f"(Wilson 95% {low:.0%}-{high:.0%})")  # fmt: skip
+        s, g = got["success"], got["progress"]
+        console.print(
+            f"  ended on both: both met {s['both']}, only A {s['a_only']}, only B "
+            f"{s['b_only']}, neither {s['neither']} (sign test p = {s['sign_test_p']:.2g})",
+            highlight=False,
+        )
+        console.print(
+            f"  best so far at the last common epoch: A higher {g['a']}, B higher {g['b']}, "
+            f"equal {g['equal']} (sign test p = {g['sign_test_p']:.2g})",
+            highlight=False,
+        )
+
+
 def _print_study(spec, study_dir: Path, data: dict | None = None) -> None:
     from hcce.experiments.study import collect, met_label
 
