@@ -144,6 +144,12 @@ def test_sub_batch_size_divides_the_batch_and_keeps_key_groups_whole() -> None:
     assert sub_batch_size(replace(native_cfg, sub_batch=8), 48, 4, False) == 48  # 12 per group
     assert sub_batch_size(replace(native_cfg, sub_batch=6), 48, 4, False) == 6  # 2 per group
     assert sub_batch_size(RolloutConfig(world=WORLD, backend="jax"), 64, 1, False) == 64
+    # the native closed loop keeps each group in cache itself: one call takes the batch,
+    # unless asked otherwise, or ablated (an ablated rollout runs the XLA env step)
+    native_env = replace(native_cfg, env="native")
+    assert sub_batch_size(native_env, 64, 1, False) == 64
+    assert sub_batch_size(replace(native_env, sub_batch=16), 64, 1, False) == 16
+    assert sub_batch_size(replace(native_env, ablate=("world",)), 64, 1, False) == 16
 
 
 @pytest.mark.parametrize("backend", ["jax", "native"])

@@ -75,7 +75,8 @@ class RolloutConfig:
     threads: int | None = None  # native kernel threads (None: one per available core)
     groups: bool = True  # the native kernel's group path (same numbers; off to measure it)
     # Assemblies per scan (per device): None = NATIVE_SUB_BATCH on the native kernel with one
-    # thread, else the whole batch; 0 = the whole batch. See :func:`sub_batch_size`.
+    # thread and the XLA env step, else the whole batch; 0 = the whole batch. See
+    # :func:`sub_batch_size`.
     sub_batch: int | None = None
     # Benchmarks only (`hcce bench` times a step with parts left out to show where the time
     # goes): "brain" (the network keeps its first state), "world" (the robots stand still,
@@ -111,7 +112,13 @@ def sub_batch_size(config: RolloutConfig, batch: int, groups: int, trace: bool) 
     run one after the other (``lax.map``). The whole batch where the size does not divide it,
     would split a key group unevenly, or where a trace is asked for (replays are small)."""
     size = config.sub_batch
-    if size is None and config.backend == "native":
+    if size is None and config.env == "native" and not config.ablate:
+        # The native closed loop runs each group of V assemblies through the whole lifetime
+        # on its own (its state stays in the core's caches), so one call takes the batch:
+        # random genomes, B = 64, one thread, 240k assembly-steps/s against 222k in scans of
+        # 16 (docs/performance.md, 2026-12-24).
+        size = 0
+    elif size is None and config.backend == "native":
         # One kernel thread per device (as run_lifetimes splits a batch): L2-sized scans. A
         # threaded kernel call wants many groups per call instead (one device, two threads,
         # B = 64: 199k assembly-steps/s as one scan, 161k as scans of 32).

@@ -689,35 +689,33 @@ const char* shape_of(const ffi::Buffer<ffi::F32>& consts, const ffi::Buffer<ffi:
   return nullptr;
 }
 
-// One brain step of every group this thread is handed (inside a parallel region): sensors
-// row b at sensors + b * n_sens.
-void step_groups(const Shape& sh, const ffi::Buffer<ffi::F32>& consts,
-                 const ffi::Buffer<ffi::S16>& cols, const ffi::Buffer<ffi::S32>& counts,
-                 const ffi::Buffer<ffi::S32>& modes, const ffi::Buffer<ffi::S16>& rows,
-                 const ffi::Buffer<ffi::F32>& lesion, float* w, float* act, const float* sensors,
-                 int64_t n_sens, ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
-  const int64_t vector = sh.vector, groups = (sh.batch + vector - 1) / vector;
+// One brain step of group `group` (V consecutive assemblies, fewer at the batch's end):
+// sensors row b at sensors + b * n_sens.
+void step_group(const Shape& sh, int64_t group, const ffi::Buffer<ffi::F32>& consts,
+                const ffi::Buffer<ffi::S16>& cols, const ffi::Buffer<ffi::S32>& counts,
+                const ffi::Buffer<ffi::S32>& modes, const ffi::Buffer<ffi::S16>& rows,
+                const ffi::Buffer<ffi::F32>& lesion, float* w, float* act, const float* sensors,
+                int64_t n_sens, ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
+  const int64_t vector = sh.vector;
   Assembly lanes[16];
-  // Assemblies differ in how many synapses are live: hand groups out one at a time.
-#pragma omp for schedule(dynamic, 1)
-  for (int64_t group = 0; group < groups; ++group) {
-    const int n_lanes = static_cast<int>(std::min<int64_t>(vector, sh.batch - group * vector));
-    for (int l = 0; l < n_lanes; ++l) {
-      const int64_t b = group * vector + l;
-      lanes[l] = Assembly{consts.typed_data() + b * sh.n_const, cols.typed_data() + b * sh.n_w,
-                          counts.typed_data() + b * sh.n_counts, w + b * sh.n_w,
-                          act + b * sh.n_act, sensors + b * n_sens,
-                          lesion.typed_data() + b * sh.n_agents,
-                          modes.typed_data() + b * sh.n_agents, rows.typed_data() + b * sh.n_act};
-    }
-    if (vector == 4)
-      Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
-    else if (vector == 8)
-      Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
-    else
-      Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+  const int n_lanes = static_cast<int>(std::min<int64_t>(vector, sh.batch - group * vector));
+  for (int l = 0; l < n_lanes; ++l) {
+    const int64_t b = group * vector + l;
+    lanes[l] = Assembly{consts.typed_data() + b * sh.n_const, cols.typed_data() + b * sh.n_w,
+                        counts.typed_data() + b * sh.n_counts, w + b * sh.n_w,
+                        act + b * sh.n_act, sensors + b * n_sens,
+                        lesion.typed_data() + b * sh.n_agents,
+                        modes.typed_data() + b * sh.n_agents, rows.typed_data() + b * sh.n_act};
   }
+  if (vector == 4)
+    Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+  else if (vector == 8)
+    Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+  else
+    Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
 }
+
+int64_t group_count(const Shape& sh) { return (sh.batch + sh.vector - 1) / sh.vector; }
 
 // xs: the tile path's gathered values of an agent's region, or the group path's [n_pre][V].
 // Kept per thread from call to call (a closed loop calls this every step, with the same
@@ -735,8 +733,7 @@ Scratch& thread_scratch(const Shape& sh, int64_t n_sens) {
 }
 
 int thread_count(const Shape& sh, int64_t threads) {
-  const int64_t groups = (sh.batch + sh.vector - 1) / sh.vector;
-  return static_cast<int>(std::max<int64_t>(1, std::min(threads, groups)));
+  return static_cast<int>(std::max<int64_t>(1, std::min(threads, group_count(sh))));
 }
 
 ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
@@ -764,15 +761,18 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
 #pragma omp parallel num_threads(thread_count(sh, threads))
   {
     Scratch& s = thread_scratch(sh, n_sens);
-    step_groups(sh, consts, cols, counts, modes, rows, lesion, w, act, sensors.typed_data(),
-                n_sens, link_meta, learn != 0, s);
+    // Assemblies differ in how many synapses are live: hand groups out one at a time.
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t group = 0; group < group_count(sh); ++group)
+      step_group(sh, group, consts, cols, counts, modes, rows, lesion, w, act,
+                 sensors.typed_data(), n_sens, link_meta, learn != 0, s);
   }
   return ffi::Error::Success();
 }
 
-// A whole lifetime (or any number of steps) of the closed loop in one call: per step the
-// brain step of every group, then every robot's read-out, world step, measures and next
-// observation (env_world.h). The same arithmetic as a scan of HcceBrainStep and HcceEnvStep
+// A whole lifetime (or any number of steps) of the closed loop in one call: per step a
+// group's brain step, then its robots' read-out, world step, measures and next observation
+// (env_world.h). The same arithmetic as a scan of HcceBrainStep and HcceEnvStep
 // calls, so the same numbers bit for bit (tested), without the scan's per-step work.
 ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> cols,
                           ffi::Buffer<ffi::S32> counts, ffi::Buffer<ffi::S32> modes,
@@ -820,22 +820,30 @@ ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> co
   start(acc_f->typed_data(), acc_f_in.typed_data(), batch * naf);
   start(acc_i->typed_data(), acc_i_in.typed_data(), batch * nai);
   std::vector<float> obs(obs_in.typed_data(), obs_in.typed_data() + batch * n_obs);
+  // A group's brains read only their own robots' observations, and a robot only its own
+  // brain: each group of V assemblies goes through the whole lifetime on its own, so its
+  // state stays in the core's caches from step to step (a step of every group, then the next,
+  // would stream the whole batch's weights through them each step). The same operations on
+  // the same values in every order.
 #pragma omp parallel num_threads(thread_count(sh, threads))
   {
     Scratch& s = thread_scratch(sh, n_obs);
-    for (int64_t t = 0; t < steps; ++t) {
-      step_groups(sh, consts, cols, counts, modes, rows, lesion, w, act, obs.data(), n_obs,
-                  link_meta, learn != 0, s);  // ends with a barrier: every brain has stepped
-      const float* noise_t = noise.typed_data() + t * groups * hcce_env::kObs;
-#pragma omp for schedule(static)
-      for (int64_t b = 0; b < batch; ++b)
-        hcce_env::robot_step(k, act + b * sh.n_act,
-                             lesion.typed_data()[b * sh.n_agents + k.z.motor_agent],
-                             schedule.typed_data() + b * n_pairs,
-                             noise_t + (b / per_group) * hcce_env::kObs,
-                             env_f->typed_data() + b * nef, env_i->typed_data() + b * nei,
-                             acc_f->typed_data() + b * naf, acc_i->typed_data() + b * nai,
-                             obs.data() + b * n_obs, nullptr);
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t group = 0; group < group_count(sh); ++group) {
+      const int64_t first = group * sh.vector, end = std::min(batch, first + sh.vector);
+      for (int64_t t = 0; t < steps; ++t) {
+        step_group(sh, group, consts, cols, counts, modes, rows, lesion, w, act, obs.data(),
+                   n_obs, link_meta, learn != 0, s);
+        const float* noise_t = noise.typed_data() + t * groups * hcce_env::kObs;
+        for (int64_t b = first; b < end; ++b)
+          hcce_env::robot_step(k, act + b * sh.n_act,
+                               lesion.typed_data()[b * sh.n_agents + k.z.motor_agent],
+                               schedule.typed_data() + b * n_pairs,
+                               noise_t + (b / per_group) * hcce_env::kObs,
+                               env_f->typed_data() + b * nef, env_i->typed_data() + b * nei,
+                               acc_f->typed_data() + b * naf, acc_i->typed_data() + b * nai,
+                               obs.data() + b * n_obs, nullptr);
+      }
     }
   }
   return ffi::Error::Success();
