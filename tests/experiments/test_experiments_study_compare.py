@@ -105,3 +105,13 @@ def test_cli_compare_json_table_and_bad_input(tmp_path) -> None:
         bad = CliRunner().invoke(app, ["study", "compare", *args])
         assert bad.exit_code == 2 and "Traceback" not in bad.output
         assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_a_damaged_result_is_named_by_report_and_compare(tmp_path) -> None:
+    a, b = _pair(tmp_path)
+    (a / "seed-1" / f"{STAGE}.json").write_text('{"met": tru')  # cut short
+    for args in (["compare", str(a), str(b)], ["report", str(a)]):
+        bad = CliRunner().invoke(app, ["study", *args])
+        assert bad.exit_code == 2 and "Traceback" not in bad.output
+        assert "damaged study file" in bad.stderr and f"seed-1/{STAGE}.json" in bad.stderr
+        assert len(bad.stderr.strip().splitlines()) == 1, bad.stderr

@@ -258,8 +258,15 @@ def test_seed(seed: int) -> int:
 
 
 # ---- running -------------------------------------------------------------------------------
-def _read_json(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
+def read_json(path: Path):
+    """A study's JSON file (a stage result, its checks), None where it is not written yet; a
+    damaged one is named (ExperimentError), not a traceback."""
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ExperimentError(f"{path}: damaged study file, not JSON ({exc})") from None
 
 
 def _champion_of(exp, engine, state, evaluate, source: str) -> rp.Champion:
@@ -309,11 +316,11 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
 
     base = study_dir / f"seed-{seed}"
     out, result_path = base / stage.name, base / f"{stage.name}.json"
-    done = _read_json(result_path)
+    done = read_json(result_path)
     if done is not None:
         return done
     checks_path = base / f"{stage.name}.checks.json"
-    checks = {int(k): v for k, v in (_read_json(checks_path) or {}).items()}
+    checks = {int(k): v for k, v in (read_json(checks_path) or {}).items()}
     exp = resolve_experiment(stage.experiment, stage.sets)
     start = time.perf_counter()
 
@@ -520,7 +527,7 @@ def collect(study: Study, study_dir: str | Path) -> dict:
     for seed in study.seeds:
         all_met = True
         for i, stage in enumerate(study.stages):
-            result = _read_json(study_dir / f"seed-{seed}" / f"{stage.name}.json")
+            result = read_json(study_dir / f"seed-{seed}" / f"{stage.name}.json")
             if result is None:
                 break  # still to run
             rows.append(result)

@@ -21,7 +21,6 @@ unless the difference is large (docs/studies.md).
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -56,17 +55,13 @@ def _progress(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def _checks(study_dir: Path, seed: int, stage: str) -> dict[int, dict[str, float]]:
     """The stop-at-success checks a seed's stage ran: epoch -> {check name: value}."""
-    path = study_dir / f"seed-{seed}" / f"{stage}.checks.json"
-    if not path.exists():
-        return {}
-    data = json.loads(path.read_text())
+    data = st.read_json(study_dir / f"seed-{seed}" / f"{stage}.checks.json") or {}
     return {int(e): {c["name"]: c["value"] for c in v["checks"]} for e, v in data.items()}
 
 
 def _side(study_dir: Path, seed: int, stage: str) -> dict:
     """One side of a pair: its result where the run has ended, its progress either way."""
-    path = study_dir / f"seed-{seed}" / f"{stage}.json"
-    result = json.loads(path.read_text()) if path.exists() else None
+    result = st.read_json(study_dir / f"seed-{seed}" / f"{stage}.json")
     epochs, best = _progress(study_dir / f"seed-{seed}" / stage)
     return {
         "ended": result is not None,
