@@ -90,7 +90,14 @@ inline bool is_correct(int32_t choice, int32_t correct) {
   return choice != kNoChoice && (correct == kBoth || choice == correct);
 }
 
-inline float clip(float x, float lo, float hi) { return std::fmin(std::fmax(x, lo), hi); }
+// min and max as x86's minss/maxss compute them (the second operand on a tie, e.g. -0 and +0,
+// or where the first is NaN; the world never makes a NaN): written out, so every build
+// computes the same whatever its libm, and inlined, where std::fmin and std::fmax were calls
+// into libm (~3% of a native closed-loop step).
+inline float min_f(float x, float y) { return x < y ? x : y; }
+inline float max_f(float x, float y) { return x > y ? x : y; }
+
+inline float clip(float x, float lo, float hi) { return min_f(max_f(x, lo), hi); }
 
 // Squared distance from (px, py) to the nearest wall (hcce.world.robot.min_wall_distance_sq).
 inline float min_wall_distance_sq(const World& w, float px, float py) {
@@ -100,7 +107,7 @@ inline float min_wall_distance_sq(const World& w, float px, float py) {
     const float qx = px - ax, qy = py - ay;
     const float u = clip((qx * ex + qy * ey) * w.walls[s][4], 0.0f, 1.0f);
     const float dx = qx - u * ex, dy = qy - u * ey;
-    best = std::fmin(best, dx * dx + dy * dy);
+    best = min_f(best, dx * dx + dy * dy);
   }
   return best;
 }
@@ -108,8 +115,8 @@ inline float min_wall_distance_sq(const World& w, float px, float py) {
 inline float light_law(const World& w, float ox, float oy, float ux, float uy, const float* src) {
   const float vx = src[0] - ox, vy = src[1] - oy;
   const float d2 = vx * vx + vy * vy;
-  const float cos_phi = (ux * vx + uy * vy) / std::fmax(std::sqrt(d2), w.d_floor);
-  return clip(std::fmax(cos_phi, 0.0f) / (1.0f + d2 / w.d0_sq), 0.0f, 1.0f);
+  const float cos_phi = (ux * vx + uy * vy) / max_f(std::sqrt(d2), w.d_floor);
+  return clip(max_f(cos_phi, 0.0f) / (1.0f + d2 / w.d0_sq), 0.0f, 1.0f);
 }
 
 // The 24 readings of a state (hcce.world.env.observe_noisy), noise given.
@@ -136,7 +143,7 @@ void observe(const World& w, const Sizes& z, const float* ef, const int32_t* ei,
       const float inv = 1.0f / (parallel ? 1.0f : denom);
       const float t = (wx * ey - wy * ex) * inv;
       const float u = (wx * uy - wy * ux) * inv;
-      if (!parallel && t >= -1e-6f && u >= 0.0f && u <= 1.0f) best = std::fmin(best, std::fmax(t, 0.0f));
+      if (!parallel && t >= -1e-6f && u >= 0.0f && u <= 1.0f) best = min_f(best, max_f(t, 0.0f));
     }
     read[i] = clip(1.0f - best / w.distance_range, 0.0f, 1.0f);
     read[8 + i] = lamp_on ? light_law(w, ox, oy, ux, uy, w.lamps[cue]) : 0.0f;
@@ -228,9 +235,9 @@ Info world_step(const World& w, const Sizes& z, const int32_t* schedule, const f
   const float y_start = ef[kEposes + 3 * clamp_pair(pair, n_pairs) + 1];
   const float stem = w.junction_y - y_start;
   const float along_stem = clip(py - y_start, 0.0f, stem);
-  const float along_arm = py >= w.cross_y ? std::fmin(std::fabs(px), w.zone_x) : 0.0f;
+  const float along_arm = py >= w.cross_y ? min_f(std::fabs(px), w.zone_x) : 0.0f;
   const float here = clip((along_stem + along_arm) / (stem + w.zone_x), 0.0f, 1.0f);
-  const float progress = chose ? 1.0f : std::fmax(ef[kEprogress], here);
+  const float progress = chose ? 1.0f : max_f(ef[kEprogress], here);
   const int32_t reward_count = ei[kIrc] + (phase == kReward ? 1 : 0);
 
   const Info info{pair, phase, cue, correct, choice, ei[kIk], chose,
@@ -302,7 +309,7 @@ void measure(const Sizes& z, float arm_reach, const Info& s, const float* acts, 
   if (s.bump && valid) ai[0] += 1;
   if (valid) {
     af[1 + s.pair] = af[1 + s.pair] + s.reward;
-    af[1 + P + s.pair] = std::fmax(af[1 + P + s.pair], s.progress);
+    af[1 + P + s.pair] = max_f(af[1 + P + s.pair], s.progress);
     ai[2 + s.pair] = s.choice;
     ai[2 + P + s.pair] = s.rewarded ? 1 : 0;
     ai[2 + 2 * P + s.pair] = s.cue_side;
