@@ -679,8 +679,18 @@ def study_run(
     extra = {"address": address, "cpus_per_seed": cpus_per_seed} if backend == "ray" else {}
     if backend == "local" and (address or cpus_per_seed):
         raise HcceError("--address and --cpus-per-seed need --backend ray")
-    run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print,
-              backend=backend, **extra)  # fmt: skip
+    from hcce.experiments.runner import Interrupted
+
+    try:
+        run_study(spec, out, seeds=seed or None, stages=stage or None, say=console.print,
+                  backend=backend, **extra)  # fmt: skip
+    except Interrupted as exc:  # the study goes on by itself (hcce resume would skip its checks)
+        picks = [*(f"--seed {s}" for s in seed), *(f"--stage {s}" for s in stage)]
+        again = " ".join(["hcce study run", study, "--out", str(out), *picks])
+        errors.print(f"interrupted: {rich.markup.escape(str(exc.out))} keeps its {exc.epochs} "
+                     f"complete epochs; the study goes on with: {rich.markup.escape(again)}",
+                     highlight=False, soft_wrap=True)  # fmt: skip
+        raise typer.Exit(130) from None
     _print_study(spec, out)
 
 

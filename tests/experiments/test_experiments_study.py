@@ -280,3 +280,25 @@ def test_the_ecdf_counts_failures_in_the_denominator() -> None:
     np.testing.assert_allclose(line.get_ydata(), [0, 1 / 3, 2 / 3])
     page = study_page(data)
     assert "2/3" in page and "hcce study run hand --seed 3" in page and "data:image/png" in page
+
+
+def test_an_interrupted_study_says_how_the_study_goes_on(tmp_path, monkeypatch) -> None:
+    # Ctrl-C inside a seed's run: the line names the study command (with the seeds and stages
+    # asked for), not `hcce resume`, which would skip the study's checks.
+    from hcce.experiments.runner import Interrupted
+
+    study = _study(tmp_path, seeds=(2,), epochs=2)
+    run_dir = tmp_path / "s" / "seed-2" / "q1"
+
+    def interrupted(*args, **kwargs):
+        raise Interrupted(run_dir, 1)
+
+    monkeypatch.setattr(st, "run_study", interrupted)
+    out = tmp_path / "s"
+    result = CliRunner().invoke(
+        app, ["study", "run", study.source, "--out", str(out), "--seed", "2", "--stage", "q1"]
+    )
+    assert result.exit_code == 130 and "Traceback" not in result.output
+    line = " ".join(result.stderr.split())
+    assert f"{run_dir} keeps its 1 complete epochs" in line
+    assert f"hcce study run {study.source} --out {out} --seed 2 --stage q1" in line
