@@ -83,6 +83,15 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(2)
 
 
+def _interrupted(exc, again: str) -> typer.Exit:
+    """A run stopped by its user (runner.Interrupted): what it keeps and the command that
+    goes on with it, one line on stderr; exit code 130."""
+    errors.print(f"interrupted: {rich.markup.escape(str(exc.out))} keeps its {exc.epochs} "
+                 f"complete epochs; go on with: {rich.markup.escape(again)}", highlight=False,
+                 soft_wrap=True)  # fmt: skip
+    return typer.Exit(130)
+
+
 def friendly(fn):
     """Input errors (:class:`hcce.errors.HcceError`, a missing or unreadable file) as one
     line on stderr, exit code 2; anything else is a bug and shows as one."""
@@ -94,11 +103,7 @@ def friendly(fn):
         try:
             return fn(*args, **kwargs)
         except Interrupted as exc:
-            errors.print(f"interrupted: {rich.markup.escape(str(exc.out))} keeps its "
-                         f"{exc.epochs} complete epochs; go on with: hcce resume "
-                         f"{rich.markup.escape(str(exc.out))}", highlight=False,
-                         soft_wrap=True)  # fmt: skip
-            raise typer.Exit(130) from None
+            raise _interrupted(exc, f"hcce resume {exc.out}") from None
         except OtherBuild as exc:
             raise _fail(f"{exc}; --allow-other-build goes on anyway (recorded)") from None
         except (HcceError, FileNotFoundError, PermissionError) as exc:
@@ -687,10 +692,7 @@ def study_run(
     except Interrupted as exc:  # the study goes on by itself (hcce resume would skip its checks)
         picks = [*(f"--seed {s}" for s in seed), *(f"--stage {s}" for s in stage)]
         again = " ".join(["hcce study run", study, "--out", str(out), *picks])
-        errors.print(f"interrupted: {rich.markup.escape(str(exc.out))} keeps its {exc.epochs} "
-                     f"complete epochs; the study goes on with: {rich.markup.escape(again)}",
-                     highlight=False, soft_wrap=True)  # fmt: skip
-        raise typer.Exit(130) from None
+        raise _interrupted(exc, again) from None
     _print_study(spec, out)
 
 

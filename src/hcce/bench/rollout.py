@@ -190,7 +190,9 @@ def native_env_keys(native_env: Row | None, best: Row) -> dict:
     """The best native-env row beside the headline (XLA env) row, and the shipped stage 2
     projected at its rate; None where the native kernel is not the fastest path."""
     if native_env is None:
-        return {"assembly_steps_per_s_native_env": None, "native_env_ratio": None}
+        keys = ("assembly_steps_per_s_native_env", "native_env_batch", "native_env_ratio",
+                "projected_run_minutes_shipped_stage2_native_env")  # fmt: skip
+        return dict.fromkeys(keys)
     projection = shipped_stage2_projection(native_env.steps_per_s)
     return {
         "assembly_steps_per_s_native_env": native_env.steps_per_s,
