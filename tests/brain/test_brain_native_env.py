@@ -108,6 +108,41 @@ def test_a_lifetime_in_one_call_equals_one_call_a_step() -> None:
     jax.tree.map(np.testing.assert_array_equal, split, whole)
 
 
+def _grouped_genomes(b: int = 32) -> dict[str, np.ndarray]:
+    """Blocks of 8 as an epoch's batch has them: one genome; the same with its A->SC link
+    varying; the same with every set on the covariance rule, its sensor links varying; all
+    different (the tile path)."""
+    base, varied = genomes(7, 1), genomes(8, b)
+    out = {name: np.repeat(g, b, axis=0) for name, g in base.items()}
+    out["A->SC"][8:16] = varied["A->SC"][8:16]
+    for name in ("A", "SC"):
+        out[name][16:24, 6:30:4] = 0.45  # rule 4 (covariance) in every set
+    for name in ("distance->A", "light->A"):
+        out[name][16:24] = varied[name][16:24]
+    for name, g in out.items():
+        g[24:] = varied[name][24:]
+    return out
+
+
+@needs_native
+def test_a_lifetime_in_one_call_equals_one_call_a_step_on_both_paths() -> None:
+    # A closed loop does each step's plasticity of the group path's agents (shared
+    # structure) in the next step's drive pass, with their rules made once: still the bits
+    # of a step alone, which learns at its end; the tile path's agents run beside them.
+    # Robots start apart (a key each), so lanes differ.
+    b = 32
+    params = build_params(SPEC, _grouped_genomes(b))
+    modes = np.asarray(native.native_params(params).modes)
+    assert modes.any() and not modes.all()  # both paths run
+    _, schedule, lesion = inputs(b=b)
+    keys = jax.random.split(jax.random.key(4), b)
+    config = RolloutConfig(world=WORLD, backend="native", record=("A", "SC"), env="native")
+    whole, _ = jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, RAW, False))
+    stepped, _ = jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, RAW, True))
+    assert whole.wm.sums.max() > 0
+    jax.tree.map(np.testing.assert_array_equal, whole, stepped)
+
+
 def test_packing_round_trips() -> None:
     keys, schedule, _ = inputs()
     _, env = reset_batch(keys, EnvParams(schedule), WORLD)

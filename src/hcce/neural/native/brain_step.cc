@@ -45,6 +45,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <new>
 #include <string>
 #include <vector>
 
@@ -80,6 +81,36 @@ struct Assembly {
 struct Scratch {
   std::vector<float> outputs, pre, xs, tile_vecs;  // tile_vecs: a vector per tile or row
   std::vector<int32_t> counts;
+};
+
+// Where one group-path agent's step keeps what its plasticity reads: the presynaptic values
+// its drive read (xs, [n_pre][V]) and its rows' new activations (hs, V floats per row). A
+// step alone keeps them in Scratch and learns at its end (learn). A closed loop keeps them in
+// its Lifetime from step to step and does each step's plasticity in the next step's drive
+// pass (pending: hs holds the step before's activations, prev its presynaptic values, while
+// xs takes this step's), so the slots are walked once a step instead of twice.
+struct Carry {
+  float* xs;
+  const float* prev;
+  float* hs;
+  bool pending, learn;
+};
+
+// A closed loop's Carry buffers for one group of V assemblies, per agent: the presynaptic
+// values of two steps (pre[cur]: this step's) and hs. The group path's per-agent rules
+// (Kernel<V>::GroupRules: the lanes' parameters as vectors, the rows' counts) do not change
+// in a lifetime: made at the group's first step and kept (rules_ready), where a step alone
+// makes them again each step.
+struct alignas(64) Block {
+  unsigned char bytes[64];
+};
+struct Lifetime {
+  std::vector<float> pre[2], hs;
+  std::vector<int64_t> pre_off, hs_off, counts_off;
+  std::vector<Block> rules;
+  std::vector<int32_t> counts;
+  int cur = 0;
+  bool pending = false, rules_ready = false;
 };
 
 // The kernel for tiles of V rows (V = 4, 8 or 16 floats per vector; the build's native width
@@ -497,123 +528,104 @@ struct Kernel {
     }
   };
 
-  static void agent_group(const Assembly* lanes, const Agent& ag, float* const* outputs,
-                          ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
-    float* pre_t = s.xs.data();  // [n_pre][V]: presynaptic value j of lane l at j V + l
-    presynaptic(ag, link_meta, [&](int64_t j, int from, int64_t off, int64_t n) {
-      const float* src[V];
-      for (int l = 0; l < V; ++l) src[l] = (from == 0 ? outputs[l] : own_i(lanes[l], ag)) + off;
-      transpose_copy(src, n, pre_t + j * V);
-    });
-    const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
-    const int64_t tiles = (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
-    const int64_t rows_e = (ag.n_e + V - 1) / V * V, rows = tiles * V;
-    // The group's per-row counts, lane by lane's count slots.
-    int32_t* counts = s.counts.data();
-    for (int l = 0; l < V; ++l)
-      std::memcpy(counts + 3 * tiles * l, lanes[l].counts + 3 * ag.tile_off,
-                  sizeof(int32_t) * 3 * tiles);
-    // Per population (E, I) and set: the lanes' parameters as vectors, read once per step.
+  // A group's per-row slot counts and the lanes' rule and population parameters as vectors,
+  // for one agent (read once per step).
+  struct GroupRules {
     vf pop[2][3], sp[2][3][kSetParams];
     int kind[2][3] = {};
     bool any[2][3] = {};
+    const int32_t* counts;  // per row (lane-minor rows of tiles): its three sets' counts
+    int64_t rows, rows_e;
+    Cursor start;
+  };
+  static GroupRules group_rules(const Assembly* lanes, const Agent& ag, int32_t* counts) {
+    GroupRules g;
+    const int64_t n_pre = ag.n_a + ag.n_e + ag.n_i;
+    const int64_t tiles = (ag.n_e + V - 1) / V + (ag.n_i + V - 1) / V;
+    g.rows_e = (ag.n_e + V - 1) / V * V, g.rows = tiles * V;
+    // The group's per-row counts, lane by lane's count slots.
+    for (int l = 0; l < V; ++l)
+      std::memcpy(counts + 3 * tiles * l, lanes[l].counts + 3 * ag.tile_off,
+                  sizeof(int32_t) * 3 * tiles);
+    g.counts = counts;
     for (int l = 0; l < V; ++l) {
       const float* par = lanes[l].consts + ag.c_off;
       for (int tgt = 0; tgt < 2; ++tgt) {
-        for (int q = 0; q < 3; ++q) pop[tgt][q][l] = par[6 * kSetParams + tgt * 3 + q];
+        for (int q = 0; q < 3; ++q) g.pop[tgt][q][l] = par[6 * kSetParams + tgt * 3 + q];
         for (int set = 0; set < 3; ++set) {
           const float* p = par + (tgt * 3 + set) * kSetParams;
-          for (int q = 0; q < kSetParams; ++q) sp[tgt][set][q][l] = p[q];
-          any[tgt][set] |= p[0] != 0.0f;
-          kind[tgt][set] = std::max(kind[tgt][set], rule_kind(p[6], p[7], p[8]));
+          for (int q = 0; q < kSetParams; ++q) g.sp[tgt][set][q][l] = p[q];
+          g.any[tgt][set] |= p[0] != 0.0f;
+          g.kind[tgt][set] = std::max(g.kind[tgt][set], rule_kind(p[6], p[7], p[8]));
         }
       }
     }
-    // Three passes over the rows, as in the tile path: drives, activations, plasticity.
-    float* hs = s.tile_vecs.data();  // per row: its drive, then its activation (V floats)
-    const Cursor agent_start{lanes, ag.w_off, rows * n_pre / V};
-    Cursor at = agent_start;
-    // A padding row (no synapses) only fills a tile: its activation is never read.
-    auto padding = [&](int64_t row) { return row >= (row < rows_e ? ag.n_e : rows_e + ag.n_i); };
-    // A row's drive sums its terms in slot order, one dependent FMA after another, and a row
-    // has few slots (~10): the core waits on that chain. So two rows' drives are summed side
-    // by side, each in its own order (the same numbers; the group path's kernel alone on a
-    // real stage-2 epoch's assemblies, B = 16, one thread: 1.08x without learning, 1.05-1.07x
-    // with it, docs/performance.md, 2026-12-22).
-    auto term = [pre_t](const float* c, const int16_t* col, const float* w, int64_t k, vf h) {
-      const vf x = load(pre_t + col[k * V] * V);
+    g.start = Cursor{lanes, ag.w_off, g.rows * n_pre / V};
+    return g;
+  }
+  static constexpr size_t kRuleBlocks = (sizeof(GroupRules) + sizeof(Block) - 1) / sizeof(Block);
+  // Agent a's rules: made now (a step alone: in `own`, counts in the scratch) or kept in the
+  // lifetime (made at its first step).
+  static const GroupRules& rules_of(const Assembly* lanes, const Agent& ag, size_t a,
+                                    Lifetime* life, Scratch& s, GroupRules& own) {
+    if (life == nullptr) return own = group_rules(lanes, ag, s.counts.data());
+    auto* kept = reinterpret_cast<GroupRules*>(life->rules.data() + a * kRuleBlocks);
+    if (!life->rules_ready)
+      new (kept) GroupRules(group_rules(lanes, ag, life->counts.data() + life->counts_off[a]));
+    return *kept;
+  }
+  // A padding row (no synapses) only fills a tile: its activation is never read.
+  static inline bool padding(const Agent& ag, const GroupRules& g, int64_t row) {
+    return row >= (row < g.rows_e ? ag.n_e : g.rows_e + ag.n_i);
+  }
+
+  // One term of a group row's drive (c, w: the slot's constant and weight).
+  static inline vf group_term(vf c, vf w, vf x, vf h) {
 #ifdef HCCE_TEST_REORDER
-      // A deliberately broken variant for the tests: one product associated the other way
-      // in this path only, which the equality tests must catch.
-      return fma(load(c + k * V), load(w + k * V) * x, h);
+    // A deliberately broken variant for the tests: one product associated the other way
+    // in this path only, which the equality tests must catch.
+    return fma(c, w * x, h);
 #else
-      return fma(load(c + k * V) * load(w + k * V), x, h);
+    return fma(c * w, x, h);
 #endif
-    };
-    auto drive = [&](int64_t m) {  // the row's three sets in one walk, as the tile path
-      vf h = {};
-      at.run(m, [&](const float* c, const int16_t* col, const float* w, int64_t len) {
-        for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
-      });
-      return h;
-    };
-    auto slots_of = [counts](int64_t row) {
-      const int32_t* n = counts + 3 * row;
-      return static_cast<int64_t>(n[0]) + n[1] + n[2];
-    };
-    int64_t waiting = -1;  // a row waiting for a second one
-    for (int64_t row = 0; row < rows; ++row) {
-      if (padding(row)) continue;
-      if (waiting < 0) {
-        waiting = row;
-        continue;
-      }
-      const int64_t r1 = waiting, m1 = slots_of(r1), m2 = slots_of(row);
-      waiting = -1;
-      vf h1 = {}, h2 = {};
-      if (!at.run_within(m1 + m2, [&](const float* c, const int16_t* col, const float* w) {
-            const float* c2 = c + m1 * V;
-            const int16_t* col2 = col + m1 * V;
-            const float* w2 = w + m1 * V;
-            const int64_t both = std::min(m1, m2);
-            for (int64_t k = 0; k < both; ++k) {
-              h1 = term(c, col, w, k, h1);
-              h2 = term(c2, col2, w2, k, h2);
-            }
-            for (int64_t k = both; k < m1; ++k) h1 = term(c, col, w, k, h1);
-            for (int64_t k = both; k < m2; ++k) h2 = term(c2, col2, w2, k, h2);
-          })) {
-        h1 = drive(m1);
-        h2 = drive(m2);
-      }
-      store(hs + r1 * V, h1);
-      store(hs + row * V, h2);
+  }
+
+  // Group path: a row's drive over n slots with the previous step's plasticity of the same
+  // slots fused in (as drive_learn_tile; prev: that step's presynaptic values, pre_t: this
+  // step's).
+  template <bool kF, bool kTanh>
+  static inline vf drive_learn_group(const Rule& r, vf y, const float* prev, const float* pre_t,
+                                     const float* c, const int16_t* col, float* w, int64_t n,
+                                     vf h) {
+    const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
+    const vf b_b = r.b_b;
+    for (int64_t k = 0; k < n; ++k) {
+      const int64_t j = col[k * V] * V;
+      const vf w_new = learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
+                                            load(prev + j), load(w + k * V));
+      store(w + k * V, w_new);
+      h = group_term(load(c + k * V), w_new, load(pre_t + j), h);
     }
-    if (waiting >= 0) store(hs + waiting * V, drive(slots_of(waiting)));
-    for (int64_t row = 0; row < rows; ++row) {
-      if (padding(row)) continue;
-      const int tgt = row < rows_e ? 0 : 1;
-      vf a_old;
-      for (int l = 0; l < V; ++l) a_old[l] = lanes[l].acts[ag.act_off + row];
-      const vf target = 1.0f / (1.0f + vexp(-pop[tgt][1] * (load(hs + row * V) - pop[tgt][2])));
-      const vf y = fma(pop[tgt][0], target - a_old, a_old);
-      for (int l = 0; l < V; ++l) lanes[l].acts[ag.act_off + row] = y[l];
-      store(hs + row * V, y);
-    }
-    if (!learn) return;
-    at = agent_start;
-    for (int64_t row = 0; row < rows; ++row) {
-      if (padding(row)) continue;
-      const int tgt = row < rows_e ? 0 : 1;
-      const int32_t* n = counts + 3 * row;
+    return h;
+  }
+
+  // Group path: the plasticity of one agent of the group, from the presynaptic values its
+  // drive read (pre_t) and its rows' new activations (hs).
+  static void learn_rows(const Agent& ag, const GroupRules& g, const float* pre_t,
+                         const float* hs) {
+    Cursor at = g.start;
+    for (int64_t row = 0; row < g.rows; ++row) {
+      if (padding(ag, g, row)) continue;
+      const int tgt = row < g.rows_e ? 0 : 1;
+      const int32_t* n = g.counts + 3 * row;
       const vf y = load(hs + row * V);
       for (int set = 0; set < 3; ++set) {
-        if (n[set] == 0 || !any[tgt][set]) {
+        if (n[set] == 0 || !g.any[tgt][set]) {
           at.run(n[set], [](const float*, const int16_t*, float*, int64_t) {});
           continue;
         }
-        const Rule r = rule(sp[tgt][set], y);
-        const int k_rule = kind[tgt][set];
+        const Rule r = rule(g.sp[tgt][set], y);
+        const int k_rule = g.kind[tgt][set];
         at.run(n[set], [&](const float*, const int16_t* col, float* w, int64_t len) {
           switch (k_rule) {
             case 2: learn_group<true, true>(r, y, pre_t, col, w, len); break;
@@ -625,11 +637,130 @@ struct Kernel {
     }
   }
 
+  static void agent_group(const Assembly* lanes, const Agent& ag, float* const* outputs,
+                          ffi::Span<const int64_t> link_meta, const Carry& cy,
+                          const GroupRules& g) {
+    float* pre_t = cy.xs;  // [n_pre][V]: presynaptic value j of lane l at j V + l
+    presynaptic(ag, link_meta, [&](int64_t j, int from, int64_t off, int64_t n) {
+      const float* src[V];
+      for (int l = 0; l < V; ++l) src[l] = (from == 0 ? outputs[l] : own_i(lanes[l], ag)) + off;
+      transpose_copy(src, n, pre_t + j * V);
+    });
+    const int64_t rows = g.rows, rows_e = g.rows_e;
+    // Three passes over the rows, as in the tile path: drives, activations, plasticity.
+    float* hs = cy.hs;  // per row: its drive, then its activation (V floats)
+    Cursor at = g.start;
+    auto term = [pre_t](const float* c, const int16_t* col, const float* w, int64_t k, vf h) {
+      return group_term(load(c + k * V), load(w + k * V), load(pre_t + col[k * V] * V), h);
+    };
+    auto drive = [&](int64_t m) {  // the row's three sets in one walk, as the tile path
+      vf h = {};
+      at.run(m, [&](const float* c, const int16_t* col, const float* w, int64_t len) {
+        for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
+      });
+      return h;
+    };
+    auto slots_of = [&g](int64_t row) {
+      const int32_t* n = g.counts + 3 * row;
+      return static_cast<int64_t>(n[0]) + n[1] + n[2];
+    };
+    if (cy.pending) {
+      // The step before's plasticity fused in, set by set (each has its own rule); a row's
+      // drive chain now waits behind its slots' updates, so rows are not paired.
+      for (int64_t row = 0; row < rows; ++row) {
+        if (padding(ag, g, row)) continue;
+        const int tgt = row < rows_e ? 0 : 1;
+        const int32_t* n = g.counts + 3 * row;
+        const vf y = load(hs + row * V);
+        vf h = {};
+        for (int set = 0; set < 3; ++set) {
+          if (n[set] == 0) continue;
+          if (!g.any[tgt][set]) {
+            at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
+              for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
+            });
+            continue;
+          }
+          const Rule r = rule(g.sp[tgt][set], y);
+          const int k_rule = g.kind[tgt][set];
+          const float* prev = cy.prev;
+          at.run(n[set], [&](const float* c, const int16_t* col, float* w, int64_t len) {
+            switch (k_rule) {
+              case 2: h = drive_learn_group<true, true>(r, y, prev, pre_t, c, col, w, len, h); break;
+              case 1: h = drive_learn_group<true, false>(r, y, prev, pre_t, c, col, w, len, h); break;
+              default: h = drive_learn_group<false, false>(r, y, prev, pre_t, c, col, w, len, h);
+            }
+          });
+        }
+        store(hs + row * V, h);
+      }
+    } else {
+      // A row's drive sums its terms in slot order, one dependent FMA after another, and a
+      // row has few slots (~10): the core waits on that chain. So two rows' drives are summed
+      // side by side, each in its own order (the same numbers; the group path's kernel alone
+      // on a real stage-2 epoch's assemblies, B = 16, one thread: 1.08x without learning,
+      // 1.05-1.07x with it, docs/performance.md, 2026-12-22).
+      int64_t waiting = -1;  // a row waiting for a second one
+      for (int64_t row = 0; row < rows; ++row) {
+        if (padding(ag, g, row)) continue;
+        if (waiting < 0) {
+          waiting = row;
+          continue;
+        }
+        const int64_t r1 = waiting, m1 = slots_of(r1), m2 = slots_of(row);
+        waiting = -1;
+        vf h1 = {}, h2 = {};
+        if (!at.run_within(m1 + m2, [&](const float* c, const int16_t* col, const float* w) {
+              const float* c2 = c + m1 * V;
+              const int16_t* col2 = col + m1 * V;
+              const float* w2 = w + m1 * V;
+              const int64_t both = std::min(m1, m2);
+              for (int64_t k = 0; k < both; ++k) {
+                h1 = term(c, col, w, k, h1);
+                h2 = term(c2, col2, w2, k, h2);
+              }
+              for (int64_t k = both; k < m1; ++k) h1 = term(c, col, w, k, h1);
+              for (int64_t k = both; k < m2; ++k) h2 = term(c2, col2, w2, k, h2);
+            })) {
+          h1 = drive(m1);
+          h2 = drive(m2);
+        }
+        store(hs + r1 * V, h1);
+        store(hs + row * V, h2);
+      }
+      if (waiting >= 0) store(hs + waiting * V, drive(slots_of(waiting)));
+    }
+    for (int64_t row = 0; row < rows; ++row) {
+      if (padding(ag, g, row)) continue;
+      const int tgt = row < rows_e ? 0 : 1;
+      vf a_old;
+      for (int l = 0; l < V; ++l) a_old[l] = lanes[l].acts[ag.act_off + row];
+      const vf target = 1.0f / (1.0f + vexp(-g.pop[tgt][1] * (load(hs + row * V) - g.pop[tgt][2])));
+      const vf y = fma(g.pop[tgt][0], target - a_old, a_old);
+      for (int l = 0; l < V; ++l) lanes[l].acts[ag.act_off + row] = y[l];
+      store(hs + row * V, y);
+    }
+    if (cy.learn) learn_rows(ag, g, pre_t, hs);
+  }
+
+  // Where group-path agent a's step keeps its Carry: the Scratch for a step alone (life
+  // null), else the closed loop's Lifetime.
+  static Carry carry_of(Lifetime* life, size_t a, bool learn, Scratch& s) {
+    if (life == nullptr) return Carry{s.xs.data(), nullptr, s.tile_vecs.data(), false, learn};
+    return Carry{life->pre[life->cur].data() + life->pre_off[a],
+                 life->pre[life->cur ^ 1].data() + life->pre_off[a],
+                 life->hs.data() + life->hs_off[a], life->pending, false};
+  }
+
   // One group of up to V assemblies: an agent flagged in `modes` (only in a full group) takes
-  // the group path, the others the tile path, assembly by assembly.
+  // the group path, the others the tile path, assembly by assembly. With a Lifetime (a closed
+  // loop's steps) the group path's plasticity of each step is left pending for the next
+  // one's drive pass, or for finish_group after the last. The tile path learns at the end of
+  // each step either way: fused there (its gathered copies kept per assembly, a loop per set)
+  // it ran slower (random genomes, B = 64, one thread: 0.88x).
   static void step_group(const Assembly* lanes, int n_lanes, const std::vector<Agent>& agents,
                          ffi::Span<const int64_t> link_meta, int64_t n_sensors, bool learn,
-                         Scratch& s) {
+                         Scratch& s, Lifetime* life) {
     float* outputs[V];
     const int64_t n_out = static_cast<int64_t>(s.outputs.size()) / V;
     for (int l = 0; l < n_lanes; ++l) {
@@ -640,12 +771,34 @@ struct Kernel {
     // the group path's agents first, then the others assembly by assembly, so the tile path
     // streams through one assembly's buffers at a time.
     const bool full = n_lanes == V;
-    for (size_t a = 0; a < agents.size(); ++a)
-      if (full && lanes[0].modes[a] != 0) agent_group(lanes, agents[a], outputs, link_meta, learn, s);
+    for (size_t a = 0; a < agents.size(); ++a) {
+      if (!full || lanes[0].modes[a] == 0) continue;
+      GroupRules own;
+      agent_group(lanes, agents[a], outputs, link_meta, carry_of(life, a, learn, s),
+                  rules_of(lanes, agents[a], a, life, s, own));
+    }
     for (int l = 0; l < n_lanes; ++l)
       for (size_t a = 0; a < agents.size(); ++a)
         if (!full || lanes[0].modes[a] == 0)
           agent_tiles(lanes[l], agents[a], outputs[l], link_meta, learn, s);
+    if (life != nullptr) {
+      life->rules_ready = true;
+      life->pending = learn;
+      life->cur ^= 1;  // this step's presynaptic values become the step before's
+    }
+  }
+
+  // The group path's plasticity a closed loop's last step left pending.
+  static void finish_group(const Assembly* lanes, int n_lanes, const std::vector<Agent>& agents,
+                           Scratch& s, Lifetime& life) {
+    if (!life.pending || n_lanes != V) return;
+    for (size_t a = 0; a < agents.size(); ++a) {
+      if (lanes[0].modes[a] == 0) continue;
+      const Carry c = carry_of(&life, a, false, s);
+      GroupRules own;
+      learn_rows(agents[a], rules_of(lanes, agents[a], a, &life, s, own), c.prev, c.hs);
+    }
+    life.pending = false;
   }
 };
 
@@ -689,15 +842,14 @@ const char* shape_of(const ffi::Buffer<ffi::F32>& consts, const ffi::Buffer<ffi:
   return nullptr;
 }
 
-// One brain step of group `group` (V consecutive assemblies, fewer at the batch's end):
-// sensors row b at sensors + b * n_sens.
-void step_group(const Shape& sh, int64_t group, const ffi::Buffer<ffi::F32>& consts,
-                const ffi::Buffer<ffi::S16>& cols, const ffi::Buffer<ffi::S32>& counts,
-                const ffi::Buffer<ffi::S32>& modes, const ffi::Buffer<ffi::S16>& rows,
-                const ffi::Buffer<ffi::F32>& lesion, float* w, float* act, const float* sensors,
-                int64_t n_sens, ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
+// The assemblies of group `group` (V consecutive ones, fewer at the batch's end) as lanes;
+// returns how many. Sensors row b at sensors + b * n_sens.
+int lanes_of(const Shape& sh, int64_t group, const ffi::Buffer<ffi::F32>& consts,
+             const ffi::Buffer<ffi::S16>& cols, const ffi::Buffer<ffi::S32>& counts,
+             const ffi::Buffer<ffi::S32>& modes, const ffi::Buffer<ffi::S16>& rows,
+             const ffi::Buffer<ffi::F32>& lesion, float* w, float* act, const float* sensors,
+             int64_t n_sens, Assembly* lanes) {
   const int64_t vector = sh.vector;
-  Assembly lanes[16];
   const int n_lanes = static_cast<int>(std::min<int64_t>(vector, sh.batch - group * vector));
   for (int l = 0; l < n_lanes; ++l) {
     const int64_t b = group * vector + l;
@@ -707,12 +859,62 @@ void step_group(const Shape& sh, int64_t group, const ffi::Buffer<ffi::F32>& con
                         lesion.typed_data() + b * sh.n_agents,
                         modes.typed_data() + b * sh.n_agents, rows.typed_data() + b * sh.n_act};
   }
-  if (vector == 4)
-    Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
-  else if (vector == 8)
-    Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+  return n_lanes;
+}
+
+// One brain step of a group's lanes (life: a closed loop's, or null for a step alone).
+void step_group(const Shape& sh, const Assembly* lanes, int n_lanes, int64_t n_sens,
+                ffi::Span<const int64_t> link_meta, bool learn, Scratch& s, Lifetime* life) {
+  if (sh.vector == 4)
+    Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
+  else if (sh.vector == 8)
+    Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
   else
-    Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s);
+    Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
+}
+
+void finish_group(const Shape& sh, const Assembly* lanes, int n_lanes, Scratch& s,
+                  Lifetime& life) {
+  if (sh.vector == 4)
+    Kernel<4>::finish_group(lanes, n_lanes, sh.agents, s, life);
+  else if (sh.vector == 8)
+    Kernel<8>::finish_group(lanes, n_lanes, sh.agents, s, life);
+  else
+    Kernel<16>::finish_group(lanes, n_lanes, sh.agents, s, life);
+}
+
+// A closed loop's Carry buffers for one group (Lifetime), kept per thread like Scratch and
+// started afresh for each group (nothing pending). Every value read is written first.
+Lifetime& thread_lifetime(const Shape& sh) {
+  static thread_local Lifetime life;
+  const int64_t vector = sh.vector;
+  life.pre_off.resize(sh.n_agents);
+  life.hs_off.resize(sh.n_agents);
+  int64_t pre = 0, hs = 0;
+  for (int64_t a = 0; a < sh.n_agents; ++a) {
+    const Agent& ag = sh.agents[a];
+    life.pre_off[a] = pre, life.hs_off[a] = hs;
+    pre += (ag.n_a + ag.n_e + ag.n_i) * vector;
+    hs += ((ag.n_e + vector - 1) / vector + (ag.n_i + vector - 1) / vector) * vector * vector;
+  }
+  life.pre[0].resize(pre);
+  life.pre[1].resize(pre);
+  life.hs.resize(hs);
+  life.counts_off.resize(sh.n_agents);
+  int64_t counts = 0;
+  for (int64_t a = 0; a < sh.n_agents; ++a) {
+    const Agent& ag = sh.agents[a];
+    life.counts_off[a] = counts;
+    counts += 3 * ((ag.n_e + vector - 1) / vector + (ag.n_i + vector - 1) / vector) * vector;
+  }
+  life.counts.resize(counts);
+  const size_t blocks = vector == 4    ? Kernel<4>::kRuleBlocks
+                        : vector == 8 ? Kernel<8>::kRuleBlocks
+                                      : Kernel<16>::kRuleBlocks;
+  life.rules.resize(blocks * sh.n_agents);
+  life.cur = 0;
+  life.pending = life.rules_ready = false;
+  return life;
 }
 
 int64_t group_count(const Shape& sh) { return (sh.batch + sh.vector - 1) / sh.vector; }
@@ -764,8 +966,12 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
     // Assemblies differ in how many synapses are live: hand groups out one at a time.
 #pragma omp for schedule(dynamic, 1)
     for (int64_t group = 0; group < group_count(sh); ++group)
-      step_group(sh, group, consts, cols, counts, modes, rows, lesion, w, act,
-                 sensors.typed_data(), n_sens, link_meta, learn != 0, s);
+    {
+      Assembly lanes[16];
+      const int n = lanes_of(sh, group, consts, cols, counts, modes, rows, lesion, w, act,
+                             sensors.typed_data(), n_sens, lanes);
+      step_group(sh, lanes, n, n_sens, link_meta, learn != 0, s, nullptr);
+    }
   }
   return ffi::Error::Success();
 }
@@ -831,9 +1037,12 @@ ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> co
 #pragma omp for schedule(dynamic, 1)
     for (int64_t group = 0; group < group_count(sh); ++group) {
       const int64_t first = group * sh.vector, end = std::min(batch, first + sh.vector);
+      Assembly lanes[16];
+      const int n = lanes_of(sh, group, consts, cols, counts, modes, rows, lesion, w, act,
+                             obs.data(), n_obs, lanes);
+      Lifetime& life = thread_lifetime(sh);
       for (int64_t t = 0; t < steps; ++t) {
-        step_group(sh, group, consts, cols, counts, modes, rows, lesion, w, act, obs.data(),
-                   n_obs, link_meta, learn != 0, s);
+        step_group(sh, lanes, n, n_obs, link_meta, learn != 0, s, &life);
         const float* noise_t = noise.typed_data() + t * groups * hcce_env::kObs;
         for (int64_t b = first; b < end; ++b)
           hcce_env::robot_step(k, act + b * sh.n_act,
@@ -844,6 +1053,7 @@ ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> co
                                acc_f->typed_data() + b * naf, acc_i->typed_data() + b * nai,
                                obs.data() + b * n_obs, nullptr);
       }
+      finish_group(sh, lanes, n, s, life);
     }
   }
   return ffi::Error::Success();
