@@ -33,6 +33,9 @@
 // columns), the presynaptic values one vector load each. A row's drive then sums the same
 // non-zero terms in the same order as the tile path (absent synapses add exact zeros) and the
 // rule is the same expression, so both paths give the same numbers bit for bit (tested).
+// In a closed loop (HcceClosedLoop: a group's whole lifetime in one call) the group path does
+// each step's plasticity in the next step's drive pass, walking the slots once a step; the
+// same operations on the same values as a step alone (HcceBrainStep), which learns at its end.
 //
 // A row's columns are the agent's afferent terminals (links concatenated), then its E, then
 // its I neurons. With y fixed per row every term of the rule's coefficient form
@@ -591,8 +594,10 @@ struct Kernel {
   }
 
   // Group path: a row's drive over n slots with the previous step's plasticity of the same
-  // slots fused in (as drive_learn_tile; prev: that step's presynaptic values, pre_t: this
-  // step's).
+  // slots fused in (a closed loop's steps): each slot's weight is updated from the x it read
+  // then (prev: that step's presynaptic values) and the row's activation since (y), then read
+  // by this step's drive (pre_t: this step's values). The same operations on the same values
+  // as the plasticity pass after one step and the drive pass of the next.
   template <bool kF, bool kTanh>
   static inline vf drive_learn_group(const Rule& r, vf y, const float* prev, const float* pre_t,
                                      const float* c, const int16_t* col, float* w, int64_t n,
@@ -647,7 +652,9 @@ struct Kernel {
       transpose_copy(src, n, pre_t + j * V);
     });
     const int64_t rows = g.rows, rows_e = g.rows_e;
-    // Three passes over the rows, as in the tile path: drives, activations, plasticity.
+    // Three passes over the rows, as in the tile path: drives, activations, plasticity; with
+    // cy.pending the step before's plasticity is done in the drives' pass instead, and this
+    // step's is left to the next (hs keeps the activations, cy.xs the presynaptic values).
     float* hs = cy.hs;  // per row: its drive, then its activation (V floats)
     Cursor at = g.start;
     auto term = [pre_t](const float* c, const int16_t* col, const float* w, int64_t k, vf h) {
@@ -686,8 +693,10 @@ struct Kernel {
           const float* prev = cy.prev;
           at.run(n[set], [&](const float* c, const int16_t* col, float* w, int64_t len) {
             switch (k_rule) {
-              case 2: h = drive_learn_group<true, true>(r, y, prev, pre_t, c, col, w, len, h); break;
-              case 1: h = drive_learn_group<true, false>(r, y, prev, pre_t, c, col, w, len, h); break;
+              case 2: h = drive_learn_group<true, true>(r, y, prev, pre_t, c, col, w, len, h);
+                break;
+              case 1: h = drive_learn_group<true, false>(r, y, prev, pre_t, c, col, w, len, h);
+                break;
               default: h = drive_learn_group<false, false>(r, y, prev, pre_t, c, col, w, len, h);
             }
           });
