@@ -15,9 +15,9 @@ from brain_cases import SPEC, WORLD, genomes, inputs
 
 from hcce.brain import native_env
 from hcce.brain.measures import MeasureConfig, finalize, init_accumulator, update
-from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit
+from hcce.brain.rollout import Reducer, RolloutConfig, lifetimes_jit, run_lifetimes
 from hcce.neural import native
-from hcce.neural.params import build_params
+from hcce.neural.params import build_params, repeat_rows
 from hcce.world.env import reset_batch
 from hcce.world.protocol import NO_CHOICE, EnvParams, is_correct
 
@@ -141,6 +141,49 @@ def test_a_lifetime_in_one_call_equals_one_call_a_step_on_both_paths() -> None:
     stepped, _ = jax.device_get(lifetimes_jit(params, keys, schedule, lesion, config, RAW, True))
     assert whole.wm.sums.max() > 0
     jax.tree.map(np.testing.assert_array_equal, whole, stepped)
+
+
+@needs_native
+@pytest.mark.parametrize("env", ["native", "xla"])
+def test_repeated_assemblies_are_prepared_once_with_the_same_bits(env) -> None:
+    # K assemblies over R lifetimes (an evaluation's rows): given as K rows, the rollout packs
+    # each brain once and repeats it; given as the R K rows, it packs every row. The same
+    # bits, on one device and split over two (each device's share holds whole repeats, or
+    # cuts one: then the rows are repeated before the split).
+    k, reps = 16, 4
+    once = build_params(SPEC, _grouped_genomes(32))
+    once = jax.tree.map(lambda x: x[16:32], once)  # group path on the first 8, tiles after
+    rows = repeat_rows(once, reps)
+    _, schedule, lesion = inputs(b=k * reps)
+    keys = jax.random.split(jax.random.key(6), reps)
+    config = RolloutConfig(world=WORLD, backend="native", record=("A", "SC"), env=env)
+    want, _ = jax.device_get(lifetimes_jit(rows, keys, schedule, lesion, config, RAW, False))
+    assert want.wm.sums.max() > 0
+    got, _ = jax.device_get(lifetimes_jit(once, keys, schedule, lesion, config, RAW, False))
+    jax.tree.map(np.testing.assert_array_equal, got, want)
+    if jax.local_device_count() >= 2:
+        split, _ = jax.device_get(run_lifetimes(once, keys, schedule, lesion, config, RAW))
+        jax.tree.map(np.testing.assert_array_equal, split, want)
+        if env == "native":  # 3 repeats over 2 devices: a share of 24 rows cuts one
+            keys3 = jax.random.split(jax.random.key(7), k * 3)
+            s3, l3 = schedule[: k * 3], lesion[: k * 3]
+            rows3 = repeat_rows(once, 3)
+            want3, _ = jax.device_get(run_lifetimes(rows3, keys3, s3, l3, config, RAW))
+            got3, _ = jax.device_get(run_lifetimes(once, keys3, s3, l3, config, RAW))
+            jax.tree.map(np.testing.assert_array_equal, got3, want3)
+    with pytest.raises(ValueError, match="cannot repeat"):
+        lifetimes_jit(jax.tree.map(lambda x: x[:6], once), keys, schedule, lesion, config, RAW)
+
+
+def test_repeated_native_packing_is_the_packing_of_the_repeated_rows() -> None:
+    params = build_params(SPEC, _grouped_genomes(32))
+    for k in (32, 12):  # whole groups of 8 (packed once), and not (packed as repeated)
+        part = jax.tree.map(lambda x, k=k: x[:k], params)
+        want = native.native_params(repeat_rows(part, 3), 8)
+        got = native.native_params_repeated(part, 3, 8)
+        assert got.layout == want.layout
+        jax.tree.map(np.testing.assert_array_equal, got, want)
+    assert np.asarray(native.native_params(params, 8).modes).any()
 
 
 def test_packing_round_trips() -> None:

@@ -101,13 +101,12 @@ def test_each_genome_is_decoded_once_and_repeated_bit_for_bit() -> None:
     import jax
     import numpy as np
 
-    from hcce.experiments.evaluator import tiled_params
-    from hcce.neural.params import build_params
+    from hcce.neural.params import build_params, repeat_rows
 
     exp = experiment_from_text(STAGE_1, "s1.toml")
     rng = np.random.default_rng(1)
     batch = {n: rng.random((5, d)) for n, d in exp.model.genome_lengths().items()}
-    once = tiled_params(exp.model, batch, 3)
+    once = repeat_rows(build_params(exp.model, batch), 3)
     tiled = build_params(exp.model, {n: np.tile(g, (3, 1)) for n, g in batch.items()})
     assert jax.tree.structure(once) == jax.tree.structure(tiled)
     for a, b in zip(jax.tree.leaves(once), jax.tree.leaves(tiled), strict=True):
@@ -116,11 +115,13 @@ def test_each_genome_is_decoded_once_and_repeated_bit_for_bit() -> None:
 
 def test_the_lifetime_plan_rows_are_assembly_by_lifetime() -> None:
     """plan_lifetimes: row r·K + i is assembly i in lifetime r (its schedule, its key index),
-    the lesioned agent silenced in every row; a schedule of the wrong shape is refused."""
+    the lesioned agent silenced in every row, the K networks decoded once (the rollout repeats
+    them); a schedule of the wrong shape is refused."""
     import jax
     import numpy as np
 
-    from hcce.experiments.evaluator import plan_lifetimes, tiled_params
+    from hcce.experiments.evaluator import plan_lifetimes
+    from hcce.neural.params import build_params
 
     exp = experiment_from_text(STAGE_1, "s1.toml")
     rng = np.random.default_rng(2)
@@ -136,7 +137,7 @@ def test_the_lifetime_plan_rows_are_assembly_by_lifetime() -> None:
     assert np.asarray(mask).shape == (12, len(exp.model.agents))
     assert np.asarray(mask)[:, 0].all() and not np.asarray(mask)[:, 1:].any()
     for a, b in zip(
-        jax.tree.leaves(params), jax.tree.leaves(tiled_params(exp.model, batch, 3)), strict=True
+        jax.tree.leaves(params), jax.tree.leaves(build_params(exp.model, batch)), strict=True
     ):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(ValueError, match="schedules"):

@@ -17,16 +17,19 @@ from hcce.errors import HcceError
 from hcce.neural import native
 from hcce.neural.network import init_state, motor_from_motor_agent
 from hcce.neural.network import step as jax_step
-from hcce.neural.params import NetworkParams
+from hcce.neural.params import NetworkParams, repeat_rows
 
 BACKENDS = ("jax", "native")
 
 
 @dataclass(frozen=True)
 class BrainOps:
-    """Pure functions of one backend. ``prepare`` runs inside jit, once per rollout."""
+    """Pure functions of one backend. ``prepare`` runs inside jit, once per rollout;
+    ``prepare_repeated(params, reps)`` is ``prepare`` of the rows repeated ``reps`` times
+    (row ``r·K + i`` is row ``i``), each row prepared once where the backend can."""
 
     prepare: Callable[[NetworkParams], Any]
+    prepare_repeated: Callable[[NetworkParams, int], Any]
     init: Callable[[Any, NetworkParams], Any]
     step: Callable[..., Any]  # (prepared, state, sensors [B, n], lesion [B, A]) -> state
     # (prepared, state, agents) -> {agent: [B, n_E]}, in one go (one transpose on native)
@@ -35,6 +38,7 @@ class BrainOps:
 
 JAX_OPS = BrainOps(
     prepare=lambda params: params,
+    prepare_repeated=repeat_rows,
     init=lambda prepared, params: init_state(params),
     step=lambda p, s, x, lesion: jax_step(p, s, x, lesion),
     excitatory_many=lambda p, s, agents: {a: s.activations[a][0] for a in agents},
@@ -42,6 +46,7 @@ JAX_OPS = BrainOps(
 
 NATIVE_OPS = BrainOps(
     prepare=native.native_params,
+    prepare_repeated=native.native_params_repeated,
     init=native.native_init,
     step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion),
     excitatory_many=native.native_outputs_many,
@@ -78,5 +83,11 @@ def brain_ops(name: str, threads: int | None = None, groups: bool = True) -> Bra
         step = lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads)  # noqa: E731
         ops = replace(ops, step=step)
     if name == "native" and not groups:
-        ops = replace(ops, prepare=lambda params: native.native_params(params, groups=False))
+        ops = replace(
+            ops,
+            prepare=lambda params: native.native_params(params, groups=False),
+            prepare_repeated=lambda params, reps: native.native_params_repeated(
+                params, reps, groups=False
+            ),
+        )
     return ops

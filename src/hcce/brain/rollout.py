@@ -35,7 +35,7 @@ from jax.sharding import PartitionSpec as P
 
 from hcce.brain.backend import brain_ops, read_out
 from hcce.neural.native.step import default_threads
-from hcce.neural.params import NetworkParams
+from hcce.neural.params import NetworkParams, params_rows, repeat_rows
 from hcce.world.config import WorldConfig
 from hcce.world.env import observation_noise, reset_batch, step_batch_noisy
 from hcce.world.protocol import EnvParams, step_key
@@ -147,6 +147,9 @@ def lifetimes(
     one key each; ``G = 1``: common random numbers for all). Robots sharing a key share their
     noise, which the world then draws once per group instead of once per robot.
     ``schedule [B, 2T]`` strategy per pair; ``lesion [B, n_agents]`` (1 = silenced).
+    ``params`` holds B rows, or K rows for a batch that repeats them (K divides B; row
+    ``r·K + i`` is assembly ``i``): an evaluation's assemblies over its tasks and lifetimes,
+    whose brains are then prepared once each (:func:`repeat_rows` gives the B rows).
     Returns ``(reduced, record)``: the reducer's output per assembly (or None) and, with
     ``trace``, the per-step fields ``[steps, B, ...]`` and activations (else None).
     The batch runs as scans of :func:`sub_batch_size` assemblies, one after the other.
@@ -154,9 +157,12 @@ def lifetimes(
     batch, groups = schedule.shape[0], keys.shape[0]
     if batch % groups:
         raise ValueError(f"{groups} lifetime keys cannot split a batch of {batch} assemblies")
+    if batch % params_rows(params):
+        raise ValueError(f"{params_rows(params)} assemblies cannot repeat over a batch of {batch}")
     size = sub_batch_size(config, batch, groups, trace)
     if size == batch or reducer is None:
         return _lifetimes(params, keys, schedule, lesion, config, reducer, trace)
+    params = repeat_rows(params, batch // params_rows(params))
     n, per_group = batch // size, batch // groups
     # Each scan's keys: the one of the key group it lies in, or the whole groups it holds.
     if per_group % size == 0:
@@ -179,8 +185,12 @@ def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
     ops = brain_ops(config.backend, config.threads, config.groups)
     world = config.world
     env_params = EnvParams(schedule=schedule)
-    prepared = ops.prepare(params)
     batch, groups = schedule.shape[0], keys.shape[0]
+    reps = batch // params_rows(params)
+    # Repeated rows (an evaluation's tasks and lifetimes) prepared once each: the native
+    # backend's packing is a tenth of an evaluation's work (docs/performance.md, 2026-12-24).
+    prepared = ops.prepare(params) if reps == 1 else ops.prepare_repeated(params, reps)
+    params = repeat_rows(params, reps)
     split = lambda tree: jax.tree.map(lambda x: x.reshape(groups, -1, *x.shape[1:]), tree)  # noqa: E731
     merge = lambda tree: jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), tree)  # noqa: E731
     grouped = split(env_params)
@@ -290,7 +300,9 @@ def device_threads(config: RolloutConfig, devices: int) -> int:
 
 
 @functools.lru_cache(maxsize=32)
-def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bool):
+def _sharded(
+    config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bool, whole_params: bool
+):
     mesh = Mesh(jax.local_devices()[:n], ("d",))
     local = replace(config, threads=device_threads(config, n))
 
@@ -301,7 +313,8 @@ def _sharded(config: RolloutConfig, reducer, trace: bool, n: int, split_keys: bo
     fn = jax.shard_map(
         run,
         mesh=mesh,
-        in_specs=(batch, batch if split_keys else P(), batch, batch),
+        # whole_params: every device gets the K repeated rows (its share holds whole repeats)
+        in_specs=(P() if whole_params else batch, batch if split_keys else P(), batch, batch),
         # the trace is [steps, B, ...]; an ablated loop's final carry [B, ...]
         out_specs=(batch, batch if config.ablate else P(None, "d")),
         check_vma=False,
@@ -321,10 +334,14 @@ def run_lifetimes(
 ):
     """:func:`lifetimes` (same arguments and results), the batch split over ``devices`` local
     devices (default: all that split it evenly; see :func:`split_devices`)."""
-    n = split_devices(schedule.shape[0], keys.shape[0], devices)
+    batch, k = schedule.shape[0], params_rows(params)
+    n = split_devices(batch, keys.shape[0], devices)
     if n == 1:
         return lifetimes_jit(params, keys, schedule, lesion, config, reducer, trace)
-    fn = _sharded(config, reducer, trace, n, keys.shape[0] > 1)
+    whole = k < batch and (batch // n) % k == 0
+    if k < batch and not whole:  # a device's share would cut a repeat: give it its rows
+        params = repeat_rows(params, batch // k)
+    fn = _sharded(config, reducer, trace, n, keys.shape[0] > 1, whole)
     return fn(params, keys, jnp.asarray(schedule), jnp.asarray(lesion))
 
 

@@ -68,16 +68,6 @@ def _reducer(config: MeasureConfig, n_neurons: tuple[tuple[str, int], ...]) -> R
     )
 
 
-def tiled_params(model, genomes: Mapping[str, np.ndarray], reps: int):
-    """The network parameters of K genomes, repeated ``reps`` times along the batch axis
-    (row ``r·K + i`` is genome i): each genome is decoded once, whatever the number of tasks
-    and lifetimes it lives. Decoding is row by row, so this equals decoding tiled genomes."""
-    params = build_params(model, genomes)
-    if reps == 1:
-        return params
-    return jax.tree.map(lambda x: np.tile(np.asarray(x), (reps,) + (1,) * (np.ndim(x) - 1)), params)
-
-
 def network_digests(model, genomes: Mapping[str, np.ndarray], rows: int = 256) -> list[bytes]:
     """Per assembly, its decoded network as the BLAKE2b-256 digests of its agents' parameters
     (every leaf of :func:`~hcce.neural.params.build_params` in float64 on the host, of which
@@ -141,8 +131,9 @@ def plan_lifetimes(
     that each live R lifetimes: the one planner of evaluation, replay, the criteria's controls
     and the benchmarks. Row ``r·K + i`` is assembly i in lifetime r, with key ``keys[r]``
     (shared by the K assemblies: common random numbers) and strategy schedule
-    ``schedules[r]`` (``[R, n_pairs]``); every genome is decoded once (:func:`tiled_params`);
-    the ``lesion`` agents are silenced in every row."""
+    ``schedules[r]`` (``[R, n_pairs]``); the ``lesion`` agents are silenced in every row. The
+    parameters are the K decoded networks, each genome decoded once: the rollout repeats them
+    over the R lifetimes and prepares each brain once (:func:`~hcce.brain.rollout.lifetimes`)."""
     k = next(iter(genomes.values())).shape[0]
     reps = len(keys)
     schedules = np.asarray(schedules, np.int32)
@@ -155,7 +146,7 @@ def plan_lifetimes(
     mask = np.zeros((reps * k, len(names)), np.float32)
     for agent in lesion:
         mask[:, names.index(agent)] = 1.0
-    params = tiled_params(exp.model, genomes, reps)
+    params = build_params(exp.model, genomes)
     return params, keys, jnp.asarray(np.repeat(schedules, k, 0)), jnp.asarray(mask)
 
 

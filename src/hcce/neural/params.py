@@ -63,6 +63,19 @@ jax.tree_util.register_dataclass(
 jax.tree_util.register_dataclass(NetworkParams, data_fields=["agents"], meta_fields=["spec"])
 
 
+def params_rows(params: NetworkParams) -> int:
+    """How many assemblies (rows of the batch axis) ``params`` holds."""
+    return next(iter(params.agents.values())).w0.shape[0]
+
+
+def repeat_rows(tree, reps: int):
+    """Every leaf of ``tree`` (arrays with a batch axis first) repeated ``reps`` times along
+    it: row ``r·K + i`` is row ``i``."""
+    if reps == 1:
+        return tree
+    return jax.tree.map(lambda x: jnp.tile(x, (reps,) + (1,) * (jnp.ndim(x) - 1)), tree)
+
+
 def batch_size(genomes: Mapping[str, np.ndarray]) -> int:
     sizes = {name: np.shape(g)[0] if np.ndim(g) == 2 else None for name, g in genomes.items()}
     for name, size in sizes.items():

@@ -44,7 +44,7 @@ import numpy as np
 
 from hcce.neural.native.build import Build, load, vector_width
 from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
-from hcce.neural.params import NetworkParams
+from hcce.neural.params import NetworkParams, params_rows, repeat_rows
 from hcce.neural.spec import NetworkSpec
 
 
@@ -314,6 +314,33 @@ def native_params(
         rows=jnp.concatenate(row_maps, axis=-1),
         layout=layout,
         spec=spec,
+    )
+
+
+def native_params_repeated(
+    params: NetworkParams, reps: int, vector: int | None = None, groups: bool = True
+) -> NativeParams:
+    """:func:`native_params` of ``params`` repeated ``reps`` times along the batch axis, each
+    row packed once instead of ``reps`` times: the same arrays (tested). A row's buffers depend
+    on its own parameters and its group's; with K a whole number of groups the repeats' groups
+    are the first K rows' groups, and only ``slots`` (indices into the whole batch) and the
+    layout's batch size change. Otherwise the repeated rows are packed as they are."""
+    k = params_rows(params)
+    v = vector or vector_width()
+    if reps == 1 or k % v:
+        return native_params(repeat_rows(params, reps), v, groups)
+    once = native_params(params, v, groups)
+    n = once.layout.n_weights
+    offsets = (jnp.arange(reps, dtype=jnp.int32) * (k * n)).repeat(k)[:, None]
+    return NativeParams(
+        consts=repeat_rows(once.consts, reps),
+        cols=repeat_rows(once.cols, reps),
+        counts=repeat_rows(once.counts, reps),
+        modes=repeat_rows(once.modes, reps),
+        slots=repeat_rows(once.slots, reps) + offsets,
+        rows=repeat_rows(once.rows, reps),
+        layout=tile_layout(params.spec, k * reps, v),
+        spec=once.spec,
     )
 
 
