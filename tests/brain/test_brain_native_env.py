@@ -161,6 +161,10 @@ def test_repeated_assemblies_are_prepared_once_with_the_same_bits(env) -> None:
     assert want.wm.sums.max() > 0
     got, _ = jax.device_get(lifetimes_jit(once, keys, schedule, lesion, config, RAW, False))
     jax.tree.map(np.testing.assert_array_equal, got, want)
+    # in scans of 16: the brains prepared once for the batch and handed to the scans
+    in16 = replace(config, sub_batch=16)
+    scans, _ = jax.device_get(lifetimes_jit(once, keys, schedule, lesion, in16, RAW, False))
+    jax.tree.map(np.testing.assert_array_equal, scans, want)
     if jax.local_device_count() >= 2:
         split, _ = jax.device_get(run_lifetimes(once, keys, schedule, lesion, config, RAW))
         jax.tree.map(np.testing.assert_array_equal, split, want)
@@ -175,7 +179,7 @@ def test_repeated_assemblies_are_prepared_once_with_the_same_bits(env) -> None:
         lifetimes_jit(jax.tree.map(lambda x: x[:6], once), keys, schedule, lesion, config, RAW)
 
 
-def test_repeated_native_packing_is_the_packing_of_the_repeated_rows() -> None:
+def test_native_packing_repeated_or_split_is_the_packing_of_those_rows() -> None:
     params = build_params(SPEC, _grouped_genomes(32))
     for k in (32, 12):  # whole groups of 8 (packed once), and not (packed as repeated)
         part = jax.tree.map(lambda x, k=k: x[:k], params)
@@ -184,6 +188,17 @@ def test_repeated_native_packing_is_the_packing_of_the_repeated_rows() -> None:
         assert got.layout == want.layout
         jax.tree.map(np.testing.assert_array_equal, got, want)
     assert np.asarray(native.native_params(params, 8).modes).any()
+    # split in 2 batches of 16: each the packing of its rows alone; 8 batches of 4 would cut
+    # the groups of 8 (None)
+    whole = native.native_params(params, 8)
+    pieces = native.split_native_params(whole, 2)
+    for j in range(2):
+        alone = native.native_params(
+            jax.tree.map(lambda x, j=j: x[16 * j : 16 * (j + 1)], params), 8
+        )
+        assert jax.tree.map(lambda x, j=j: x[j], pieces).layout == alone.layout
+        jax.tree.map(lambda a, b, j=j: np.testing.assert_array_equal(a[j], b), pieces, alone)
+    assert native.split_native_params(native.native_params(params, 8), 8) is None
 
 
 def test_packing_round_trips() -> None:

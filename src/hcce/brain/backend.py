@@ -30,6 +30,9 @@ class BrainOps:
 
     prepare: Callable[[NetworkParams], Any]
     prepare_repeated: Callable[[NetworkParams, int], Any]
+    # (prepared, n) -> the same as n consecutive batches (a leading axis n), each as prepare
+    # gives it for its rows alone; None where the backend cannot split it so
+    split_prepared: Callable[[Any, int], Any]
     init: Callable[[Any, NetworkParams], Any]
     step: Callable[..., Any]  # (prepared, state, sensors [B, n], lesion [B, A]) -> state
     # (prepared, state, agents) -> {agent: [B, n_E]}, in one go (one transpose on native)
@@ -39,6 +42,9 @@ class BrainOps:
 JAX_OPS = BrainOps(
     prepare=lambda params: params,
     prepare_repeated=repeat_rows,
+    split_prepared=lambda params, n: jax.tree.map(
+        lambda x: x.reshape(n, x.shape[0] // n, *x.shape[1:]), params
+    ),
     init=lambda prepared, params: init_state(params),
     step=lambda p, s, x, lesion: jax_step(p, s, x, lesion),
     excitatory_many=lambda p, s, agents: {a: s.activations[a][0] for a in agents},
@@ -47,6 +53,7 @@ JAX_OPS = BrainOps(
 NATIVE_OPS = BrainOps(
     prepare=native.native_params,
     prepare_repeated=native.native_params_repeated,
+    split_prepared=native.split_native_params,
     init=native.native_init,
     step=lambda p, s, x, lesion: native.native_step(p, s, x, lesion),
     excitatory_many=native.native_outputs_many,

@@ -162,8 +162,12 @@ def lifetimes(
     size = sub_batch_size(config, batch, groups, trace)
     if size == batch or reducer is None:
         return _lifetimes(params, keys, schedule, lesion, config, reducer, trace)
-    params = repeat_rows(params, batch // params_rows(params))
     n, per_group = batch // size, batch // groups
+    # The brains prepared once for the whole batch (each repeated row once), then handed to
+    # the scans batch by batch: the same buffers as each scan preparing its own rows.
+    prepared = _prepare(params, batch, config)
+    pieces = brain_ops(config.backend, config.threads, config.groups).split_prepared(prepared, n)
+    params = repeat_rows(params, batch // params_rows(params))
     # Each scan's keys: the one of the key group it lies in, or the whole groups it holds.
     if per_group % size == 0:
         sub_keys = keys[np.arange(n) * size // per_group][:, None]
@@ -172,25 +176,34 @@ def lifetimes(
     split = lambda x: x.reshape(n, size, *x.shape[1:])  # noqa: E731
 
     def one(args):
-        p, k, sched, les = args
-        reduced, carry = _lifetimes(p, k, sched, les, config, reducer, False)
+        p, pre, k, sched, les = args
+        reduced, carry = _lifetimes(p, k, sched, les, config, reducer, False, pre)
         return (reduced, carry) if config.ablate else (reduced, None)
 
-    out = jax.lax.map(one, (jax.tree.map(split, params), sub_keys, split(schedule), split(lesion)))
+    split_params = jax.tree.map(split, params)
+    out = jax.lax.map(one, (split_params, pieces, sub_keys, split(schedule), split(lesion)))
     return jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), out)
 
 
-def _lifetimes(params, keys, schedule, lesion, config, reducer, trace):
-    """:func:`lifetimes` as one scan over the whole batch."""
+def _prepare(params, batch: int, config: RolloutConfig):
+    """The brains of a batch of ``batch`` rows from ``params`` (B rows, or K repeated):
+    repeated rows (an evaluation's tasks and lifetimes) prepared once each, since the native
+    backend's packing is a tenth of an evaluation's work (docs/performance.md, 2026-12-24)."""
+    ops = brain_ops(config.backend, config.threads, config.groups)
+    reps = batch // params_rows(params)
+    return ops.prepare(params) if reps == 1 else ops.prepare_repeated(params, reps)
+
+
+def _lifetimes(params, keys, schedule, lesion, config, reducer, trace, prepared=None):
+    """:func:`lifetimes` as one scan over the whole batch (``prepared``: its brains, if the
+    caller prepared them)."""
     ops = brain_ops(config.backend, config.threads, config.groups)
     world = config.world
     env_params = EnvParams(schedule=schedule)
     batch, groups = schedule.shape[0], keys.shape[0]
-    reps = batch // params_rows(params)
-    # Repeated rows (an evaluation's tasks and lifetimes) prepared once each: the native
-    # backend's packing is a tenth of an evaluation's work (docs/performance.md, 2026-12-24).
-    prepared = ops.prepare(params) if reps == 1 else ops.prepare_repeated(params, reps)
-    params = repeat_rows(params, reps)
+    if prepared is None:
+        prepared = _prepare(params, batch, config)
+    params = repeat_rows(params, batch // params_rows(params))
     split = lambda tree: jax.tree.map(lambda x: x.reshape(groups, -1, *x.shape[1:]), tree)  # noqa: E731
     merge = lambda tree: jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), tree)  # noqa: E731
     grouped = split(env_params)

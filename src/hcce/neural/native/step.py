@@ -344,6 +344,29 @@ def native_params_repeated(
     )
 
 
+def split_native_params(nparams: NativeParams, n: int) -> NativeParams | None:
+    """``nparams`` of B rows as ``n`` consecutive batches of B / n (a leading axis of ``n``
+    on every array), each the packing of its rows alone: ``slots`` counted from its first row,
+    the layout's batch B / n. None where B / n is not a whole number of the kernel's groups
+    (a batch would cut one)."""
+    batch, v = nparams.layout.batch, nparams.layout.vector
+    size = batch // n
+    if batch % n or size % v:
+        return None
+    split = lambda x: x.reshape(n, size, *x.shape[1:])  # noqa: E731
+    first = (jnp.arange(n, dtype=jnp.int32) * (size * nparams.layout.n_weights))[:, None, None]
+    return NativeParams(
+        consts=split(nparams.consts),
+        cols=split(nparams.cols),
+        counts=split(nparams.counts),
+        modes=split(nparams.modes),
+        slots=split(nparams.slots) - first,
+        rows=split(nparams.rows),
+        layout=tile_layout(nparams.spec, size, v),
+        spec=nparams.spec,
+    )
+
+
 def _group_layout(live: jax.Array, tile_cols: jax.Array, tile_max: jax.Array, cuts, v: int):
     """The group path's layout of one agent for ``full`` assemblies in groups of ``v``.
 
