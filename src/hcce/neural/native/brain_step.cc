@@ -660,8 +660,7 @@ struct Kernel {
     auto term = [pre_t](const float* c, const int16_t* col, const float* w, int64_t k, vf h) {
       return group_term(load(c + k * V), load(w + k * V), load(pre_t + col[k * V] * V), h);
     };
-    auto drive = [&](int64_t m) {  // the row's three sets in one walk, as the tile path
-      vf h = {};
+    auto drive = [&](int64_t m, vf h = vf{}) {  // m slots in one walk (a row's three sets)
       at.run(m, [&](const float* c, const int16_t* col, const float* w, int64_t len) {
         for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
       });
@@ -683,9 +682,7 @@ struct Kernel {
         for (int set = 0; set < 3; ++set) {
           if (n[set] == 0) continue;
           if (!g.any[tgt][set]) {
-            at.run(n[set], [&](const float* c, const int16_t* col, const float* w, int64_t len) {
-              for (int64_t k = 0; k < len; ++k) h = term(c, col, w, k, h);
-            });
+            h = drive(n[set], h);
             continue;
           }
           const Rule r = rule(g.sp[tgt][set], y);
@@ -899,23 +896,19 @@ Lifetime& thread_lifetime(const Shape& sh) {
   const int64_t vector = sh.vector;
   life.pre_off.resize(sh.n_agents);
   life.hs_off.resize(sh.n_agents);
-  int64_t pre = 0, hs = 0;
+  life.counts_off.resize(sh.n_agents);
+  int64_t pre = 0, hs = 0, counts = 0;
   for (int64_t a = 0; a < sh.n_agents; ++a) {
     const Agent& ag = sh.agents[a];
-    life.pre_off[a] = pre, life.hs_off[a] = hs;
+    const int64_t rows = ((ag.n_e + vector - 1) / vector + (ag.n_i + vector - 1) / vector) * vector;
+    life.pre_off[a] = pre, life.hs_off[a] = hs, life.counts_off[a] = counts;
     pre += (ag.n_a + ag.n_e + ag.n_i) * vector;
-    hs += ((ag.n_e + vector - 1) / vector + (ag.n_i + vector - 1) / vector) * vector * vector;
+    hs += rows * vector;
+    counts += 3 * rows;
   }
   life.pre[0].resize(pre);
   life.pre[1].resize(pre);
   life.hs.resize(hs);
-  life.counts_off.resize(sh.n_agents);
-  int64_t counts = 0;
-  for (int64_t a = 0; a < sh.n_agents; ++a) {
-    const Agent& ag = sh.agents[a];
-    life.counts_off[a] = counts;
-    counts += 3 * ((ag.n_e + vector - 1) / vector + (ag.n_i + vector - 1) / vector) * vector;
-  }
   life.counts.resize(counts);
   const size_t blocks = vector == 4    ? Kernel<4>::kRuleBlocks
                         : vector == 8 ? Kernel<8>::kRuleBlocks

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import itertools
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
@@ -246,7 +246,7 @@ def native_params(
     for it; ``sort_rows``: tile the rows by live count (both the same results: the same terms
     summed in the same order; off only to test and measure that)."""
     spec = params.spec
-    batch = next(iter(params.agents.values())).w0.shape[0]
+    batch = params_rows(params)
     v = vector or vector_width()
     if v not in (4, 8, 16):
         raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
@@ -329,19 +329,9 @@ def native_params_repeated(
     v = vector or vector_width()
     if reps == 1 or k % v:
         return native_params(repeat_rows(params, reps), v, groups)
-    once = native_params(params, v, groups)
-    n = once.layout.n_weights
-    offsets = (jnp.arange(reps, dtype=jnp.int32) * (k * n)).repeat(k)[:, None]
-    return NativeParams(
-        consts=repeat_rows(once.consts, reps),
-        cols=repeat_rows(once.cols, reps),
-        counts=repeat_rows(once.counts, reps),
-        modes=repeat_rows(once.modes, reps),
-        slots=repeat_rows(once.slots, reps) + offsets,
-        rows=repeat_rows(once.rows, reps),
-        layout=tile_layout(params.spec, k * reps, v),
-        spec=once.spec,
-    )
+    tiled = repeat_rows(native_params(params, v, groups), reps)
+    first = jnp.arange(reps, dtype=jnp.int32).repeat(k)[:, None] * (k * tiled.layout.n_weights)
+    return replace(tiled, slots=tiled.slots + first, layout=tile_layout(params.spec, k * reps, v))
 
 
 def split_native_params(nparams: NativeParams, n: int) -> NativeParams | None:
@@ -353,18 +343,9 @@ def split_native_params(nparams: NativeParams, n: int) -> NativeParams | None:
     size = batch // n
     if batch % n or size % v:
         return None
-    split = lambda x: x.reshape(n, size, *x.shape[1:])  # noqa: E731
-    first = (jnp.arange(n, dtype=jnp.int32) * (size * nparams.layout.n_weights))[:, None, None]
-    return NativeParams(
-        consts=split(nparams.consts),
-        cols=split(nparams.cols),
-        counts=split(nparams.counts),
-        modes=split(nparams.modes),
-        slots=split(nparams.slots) - first,
-        rows=split(nparams.rows),
-        layout=tile_layout(nparams.spec, size, v),
-        spec=nparams.spec,
-    )
+    pieces = jax.tree.map(lambda x: x.reshape(n, size, *x.shape[1:]), nparams)
+    first = jnp.arange(n, dtype=jnp.int32)[:, None, None] * (size * nparams.layout.n_weights)
+    return replace(pieces, slots=pieces.slots - first, layout=tile_layout(nparams.spec, size, v))
 
 
 def _group_layout(live: jax.Array, tile_cols: jax.Array, tile_max: jax.Array, cuts, v: int):
