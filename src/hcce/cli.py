@@ -6,10 +6,13 @@ level; each command imports what it needs. Bad input gets one line on stderr and
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import rich.markup
@@ -92,16 +95,39 @@ def _interrupted(exc, again: str) -> typer.Exit:
     return typer.Exit(130)
 
 
+@contextlib.contextmanager
+def sigterm_stops_like_ctrl_c():
+    """SIGTERM (``kill PID``, a cluster scheduler ending a job: SLURM's ``scancel`` or time
+    limit) stops a command as Ctrl-C does: a run keeps its complete epochs, is marked
+    interrupted and says how to go on. A second SIGTERM ends the process at once (a run still
+    resumes from its last complete epoch: checkpoints are written whole or not at all)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread may set a handler (and receives the signal)
+        return
+
+    def stop(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
 def friendly(fn):
     """Input errors (:class:`hcce.errors.HcceError`, a missing or unreadable file) as one
-    line on stderr, exit code 2; anything else is a bug and shows as one."""
+    line on stderr, exit code 2; anything else is a bug and shows as one. SIGTERM stops the
+    command as Ctrl-C does (:func:`sigterm_stops_like_ctrl_c`)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         from hcce.experiments.runner import Interrupted, OtherBuild
 
         try:
-            return fn(*args, **kwargs)
+            with sigterm_stops_like_ctrl_c():
+                return fn(*args, **kwargs)
         except Interrupted as exc:
             raise _interrupted(exc, f"hcce resume {exc.out}") from None
         except OtherBuild as exc:

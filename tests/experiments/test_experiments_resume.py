@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,46 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path: Path, four_epochs, point
         assert np.array_equal(genome, cb.genomes[name])
     again = CliRunner().invoke(app, ["resume", str(killed)])
     assert again.exit_code == 2 and "finished" in again.output
+
+
+def test_sigterm_stops_a_run_as_ctrl_c_does(tmp_path: Path, four_epochs) -> None:
+    # A cluster scheduler's SIGTERM (SLURM's scancel or time limit, `kill PID`) once the first
+    # epoch is written: the run keeps its complete epochs, is marked interrupted, says how to
+    # go on (exit 130, as Ctrl-C), and resumes to the uninterrupted result.
+    path, clean = four_epochs
+    out = tmp_path / "termed"
+    proc = subprocess.Popen([*HCCE, "run", str(path), "--out", str(out)], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not list(out.glob("checkpoints/*.json")) and proc.poll() is None:
+        assert time.monotonic() < deadline, "no epoch written in 300 s"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=300)
+    line = " ".join(stderr.split())
+    with store.RunDir.open(out) as run:
+        done = run.checkpoints.epochs()
+        assert proc.returncode == 130, stderr
+        assert run.status == "interrupted" and 1 <= len(done) < 4, (run.status, done)
+    assert f"keeps its {len(done)} complete epochs; go on with: hcce resume {out}" in line
+    assert "Traceback" not in stderr
+    resumed = subprocess.run([*HCCE, "resume", str(out)], env=_env(), capture_output=True,
+                             text=True)  # fmt: skip
+    assert resumed.returncode == 0, resumed.stderr
+    a, b = store.RunDir.open(clean).load_latest(), store.RunDir.open(out).load_latest()
+    assert a.epoch == b.epoch == 4
+    for name, array in a.arrays.items():
+        assert np.array_equal(array, b.arrays[name], equal_nan=True), name
+
+
+def test_sigterm_raises_keyboard_interrupt_inside_a_command_only() -> None:
+    from hcce.cli import sigterm_stops_like_ctrl_c
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt), sigterm_stops_like_ctrl_c():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler runs at the next bytecode: never reached
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_frozen_species_missing_from_the_source(tmp_path: Path) -> None:

@@ -157,3 +157,17 @@ def test_the_kernel_off_leaves_the_jax_path(monkeypatch) -> None:
     monkeypatch.setenv("HCCE_ISA", "x86-64-v9")
     ok, why = available()
     assert not ok and "x86-64-v9" in why
+
+
+def test_a_failed_compile_names_the_compilers_first_error(tmp_path) -> None:
+    # gcc ends its output with context (a caret line): the one-line error must carry the
+    # line that names the problem, not the last.
+    bad = tmp_path / "bad.cc"
+    bad.write_text("int f() {\n  return no_such_name;\n}\n")
+    out = tmp_path / "lib.so"
+    with pytest.raises(native_build.NativeUnavailable) as caught:
+        native_build._compile([bad], out, native_build.compiler(), native_build.default_build())
+    message = str(caught.value)
+    assert message.startswith("compiling the native kernel failed: ")
+    assert "bad.cc:2" in message and "error:" in message and "no_such_name" in message
+    assert not out.exists() and list(tmp_path.iterdir()) == [bad]  # nothing half-built left

@@ -220,3 +220,26 @@ def test_a_study_on_ray_equals_the_study_run_here(cluster, tmp_path) -> None:
         b = store.RunDir.open(tmp_path / "ray" / f"seed-{seed}" / "r1").load_latest()
         for name, array in a.arrays.items():
             assert np.array_equal(array, b.arrays[name], equal_nan=True), (seed, name)
+
+
+def test_joining_ray_leaves_the_callers_sigterm_handler(monkeypatch) -> None:
+    # ray.init sets the driver's SIGTERM handler to sys.exit (Ray's documented behaviour,
+    # mimicked here); connect puts the caller's back, so the CLI's SIGTERM-as-Ctrl-C stands.
+    import signal
+
+    from hcce.parallel.ray_backend import connect
+
+    def ray_init(**_kwargs):
+        signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(signum))
+
+    def mine(signum, frame):
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, mine)
+    try:
+        monkeypatch.setattr(ray, "is_initialized", lambda: False)
+        monkeypatch.setattr(ray, "init", ray_init)
+        assert connect(None, 1) is True
+        assert signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, before)

@@ -25,8 +25,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import socket
 import statistics
+import threading
 import time
 import warnings
 from collections import Counter, deque
@@ -80,6 +82,10 @@ def connect(address: str | None, num_cpus: int | None = None) -> bool:
         kwargs = {"address": "local", "num_cpus": n, "include_dashboard": False}
     else:
         kwargs = {"address": address}
+    # ray.init sets the driver's SIGTERM handler to sys.exit; the caller's is put back, so that
+    # under the CLI a SIGTERM stops the run as Ctrl-C does (interrupted, resumable, one line).
+    main = threading.current_thread() is threading.main_thread()
+    sigterm = signal.getsignal(signal.SIGTERM) if main else None
     try:
         with warnings.catch_warnings():
             # Ray forks its daemons with a preexec_fn; JAX warns at any fork of a process that
@@ -90,6 +96,9 @@ def connect(address: str | None, num_cpus: int | None = None) -> bool:
         where = "start a local Ray cluster" if address is None else f"join Ray at {address}"
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise BackendError(f"cannot {where}: {first}") from None
+    finally:
+        if main and sigterm is not None:
+            signal.signal(signal.SIGTERM, sigterm)
     return True
 
 

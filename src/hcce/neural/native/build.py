@@ -154,6 +154,15 @@ def compiler_version(cxx: str) -> str:
     return (out.stdout.strip().splitlines() or ["unknown"])[0]
 
 
+def compiler_error(stderr: str) -> str:
+    """The line of a compiler's or linker's output that names the problem: its first
+    ``error:`` line (gcc and clang end with context lines, a caret or "N errors generated"),
+    else its last line."""
+    lines = [line.strip() for line in stderr.strip().splitlines() if line.strip()]
+    first = next((line for line in lines if "error:" in line or "error :" in line), None)
+    return first or (lines[-1] if lines else "(no output)")
+
+
 def _compile(sources: list[Path], out: Path, cxx: str, build: Build) -> None:
     include = jax.ffi.include_dir()
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -169,8 +178,9 @@ def _compile(sources: list[Path], out: Path, cxx: str, build: Build) -> None:
         for cmd in steps:
             proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if proc.returncode != 0:
-                last = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
-                raise NativeUnavailable(f"compiling the native kernel failed: {last}")
+                raise NativeUnavailable(
+                    f"compiling the native kernel failed: {compiler_error(proc.stderr)}"
+                )
         os.replace(tmp, out)
     finally:
         for path in (tmp, *objs):
