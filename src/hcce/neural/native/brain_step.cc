@@ -314,13 +314,17 @@ struct Kernel {
   // skip it exactly: F = 0); kTanh, that term is the covariance tanh (rule 4).
   // The coefficients are taken by value: a Rule in memory would be reloaded after every
   // store through a float pointer (it might alias), one load per coefficient and slot.
+  static inline vf covariance_tanh(vf x, vf y) {
+    return tanh_pade(fma(splat(-4.0f), vabs(x - y), splat(2.0f)));
+  }
+  // kTanh: t is covariance_tanh(x, y), computed apart (with_tanh).
   template <bool kF, bool kTanh>
-  static inline vf learn_one(vf eta, vf s0, vf a_f, vf b_f, vf a_a, vf a_b, vf b_b, vf y, vf x,
-                             vf w_old) {
+  static inline vf learn_one(vf eta, vf s0, vf a_f, vf b_f, vf a_a, vf a_b, vf b_b, vf x,
+                             vf w_old, vf t) {
     vf dw;
     if (kF) {
       vf f = fma(a_f, x, b_f);
-      if (kTanh) f = fma(s0, tanh_pade(fma(splat(-4.0f), vabs(x - y), splat(2.0f))), f);
+      if (kTanh) f = fma(s0, t, f);
       dw = fma(w_old, fma(a_b, x, b_b) - vabs(f), fma(a_a, x, vmax(f, splat(0.0f))));
     } else {
       dw = fma(w_old, fma(a_b, x, b_b), a_a * x);
@@ -328,14 +332,36 @@ struct Kernel {
     return vmin(vmax(fma(eta, dw, w_old), splat(0.0f)), splat(1.0f));
   }
 
+  // body(k, t) for the slots k < n of a set, t the covariance tanh of slot k's x(k) and the
+  // row's y where kTanh. The tanh is a chain of ~40 cycles (a division at its end) on which
+  // the update waits: computed first for a block of slots, the blocks' chains overlap each
+  // other and the updates instead of filling the scheduler one slot at a time (a real
+  // stage-2 epoch, native env: 1.035x). The same operations on the same values.
+  static constexpr int64_t kTanhBlock = 32;
+  template <bool kTanh, class X, class Body>
+  static inline void with_tanh(int64_t n, vf y, X x, Body body) {
+    if constexpr (kTanh) {
+      alignas(64) float ts[kTanhBlock * V];
+      for (int64_t k0 = 0; k0 < n; k0 += kTanhBlock) {
+        const int64_t m = std::min(kTanhBlock, n - k0);
+        for (int64_t k = 0; k < m; ++k) store(ts + k * V, covariance_tanh(x(k0 + k), y));
+        for (int64_t k = 0; k < m; ++k) body(k0 + k, load(ts + k * V));
+      }
+    } else {
+      for (int64_t k = 0; k < n; ++k) body(k, vf{});
+    }
+  }
+
   // Tile path: plasticity of one set's first n slots (x from the gathered copy xs).
   template <bool kF, bool kTanh>
   static inline void learn_tile(const Rule& r, vf y, const float* xs, float* w, int64_t n) {
     const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
     const vf b_b = r.b_b;
-    for (int64_t k = 0; k < n; ++k)
-      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
-                                            load(xs + k * V), load(w + k * V)));
+    auto x = [xs](int64_t k) { return load(xs + k * V); };
+    with_tanh<kTanh>(n, y, x, [=](int64_t k, vf t) {
+      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, x(k),
+                                            load(w + k * V), t));
+    });
   }
 
   // Group path: n vector slots, x read straight from the lane-minor presynaptic vector.
@@ -344,9 +370,11 @@ struct Kernel {
                                  float* w, int64_t n) {
     const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
     const vf b_b = r.b_b;
-    for (int64_t k = 0; k < n; ++k)
-      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
-                                            load(pre_t + col[k * V] * V), load(w + k * V)));
+    auto x = [pre_t, col](int64_t k) { return load(pre_t + col[k * V] * V); };
+    with_tanh<kTanh>(n, y, x, [=](int64_t k, vf t) {
+      store(w + k * V, learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, x(k),
+                                            load(w + k * V), t));
+    });
   }
 
   // The selectors (s0, s1, s2) of a set pick the cheapest exact update.
@@ -604,13 +632,13 @@ struct Kernel {
                                      vf h) {
     const vf eta = r.eta, s0 = r.s0, a_f = r.a_f, b_f = r.b_f, a_a = r.a_a, a_b = r.a_b;
     const vf b_b = r.b_b;
-    for (int64_t k = 0; k < n; ++k) {
-      const int64_t j = col[k * V] * V;
-      const vf w_new = learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, y,
-                                            load(prev + j), load(w + k * V));
+    auto x = [prev, col](int64_t k) { return load(prev + col[k * V] * V); };
+    with_tanh<kTanh>(n, y, x, [=, &h](int64_t k, vf t) {
+      const vf w_new = learn_one<kF, kTanh>(eta, s0, a_f, b_f, a_a, a_b, b_b, x(k),
+                                            load(w + k * V), t);
       store(w + k * V, w_new);
-      h = group_term(load(c + k * V), w_new, load(pre_t + j), h);
-    }
+      h = group_term(load(c + k * V), w_new, load(pre_t + col[k * V] * V), h);
+    });
     return h;
   }
 
