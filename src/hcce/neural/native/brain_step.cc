@@ -310,13 +310,15 @@ struct Kernel {
                 fma(vec(sp[3]), y, vec(sp[5]) * y * y)};
   }
 
+  // The covariance rule's tanh of a synapse's presynaptic x and postsynaptic y.
+  static inline vf covariance_tanh(vf x, vf y) {
+    return tanh_pade(fma(splat(-4.0f), vabs(x - y), splat(2.0f)));
+  }
+
   // One synapse's update: kF, the rule has a soft-bounded term F (rules 4, 7, 9; the others
   // skip it exactly: F = 0); kTanh, that term is the covariance tanh (rule 4).
   // The coefficients are taken by value: a Rule in memory would be reloaded after every
   // store through a float pointer (it might alias), one load per coefficient and slot.
-  static inline vf covariance_tanh(vf x, vf y) {
-    return tanh_pade(fma(splat(-4.0f), vabs(x - y), splat(2.0f)));
-  }
   // kTanh: t is covariance_tanh(x, y), computed apart (with_tanh).
   template <bool kF, bool kTanh>
   static inline vf learn_one(vf eta, vf s0, vf a_f, vf b_f, vf a_a, vf a_b, vf b_b, vf x,
@@ -336,7 +338,7 @@ struct Kernel {
   // row's y where kTanh. The tanh is a chain of ~40 cycles (a division at its end) on which
   // the update waits: computed first for a block of slots, the blocks' chains overlap each
   // other and the updates instead of filling the scheduler one slot at a time (a real
-  // stage-2 epoch, native env: 1.035x). The same operations on the same values.
+  // stage-2 epoch, native env: 1.03x). The same operations on the same values.
   static constexpr int64_t kTanhBlock = 32;
   template <bool kTanh, class X, class Body>
   static inline void with_tanh(int64_t n, vf y, X x, Body body) {
