@@ -95,3 +95,23 @@ def test_errors_name_the_database(tmp_path) -> None:
     (tmp_path / "junk.sqlite").write_bytes(b"not a database at all" * 100)
     with pytest.raises(StoreError, match=r"junk.sqlite: cannot use metrics database"):
         Metrics(tmp_path / "junk.sqlite")
+
+
+@pytest.mark.parametrize("how", ["replaced", "removed"])
+def test_a_database_replaced_under_a_run_stops_it(tmp_path, how) -> None:
+    # `git stash` (or a sync tool) puts a new file at the path: SQLite would go on writing the
+    # unlinked one it holds, and every later epoch would be lost. The next append says so.
+    path = tmp_path / "m.sqlite"
+    with Metrics(path) as db:
+        _fill(db, range(2))
+        copy = tmp_path / "copy.sqlite"
+        copy.write_bytes(path.read_bytes())
+        if how == "replaced":
+            copy.replace(path)
+        else:
+            path.unlink()
+        with pytest.raises(StoreError, match=r"m\.sqlite: was replaced or removed while this run"):
+            _fill(db, range(2, 3))
+    if how == "replaced":  # what the path holds is as it was: epochs 0 and 1
+        with Metrics(path, readonly=True) as db:
+            assert list(db.epochs()["epoch"]) == [0, 1]

@@ -16,6 +16,7 @@ kill leaves either the old epoch or the new one. Reads return plain Python and n
 from __future__ import annotations
 
 import math
+import os
 import sqlite3
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,6 +43,14 @@ CREATE TABLE IF NOT EXISTS measures (
 _TABLES = ("epochs", "species", "measures")
 STAT_COLUMNS = ("best", "mean", "median", "diversity", "distinct_ids_used")
 EPOCH_COLUMNS = ("evaluations", "assemblies", "coverage", "best_score", "wall_time")
+
+
+def _file_identity(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return None
+    return st.st_dev, st.st_ino
 
 
 def db_value(v: object) -> float | int | None:
@@ -75,6 +84,7 @@ class Metrics:
                         "INSERT OR IGNORE INTO info VALUES ('schema_version', ?)",
                         (str(SCHEMA_VERSION),),
                     )
+            self._file = _file_identity(self.path)  # the file SQLite holds open
             row = self.conn.execute(
                 "SELECT value FROM info WHERE key = 'schema_version'"
             ).fetchone()
@@ -87,6 +97,17 @@ class Metrics:
 
     def close(self) -> None:
         self.conn.close()
+
+    def _check_same_file(self) -> None:
+        # SQLite writes through the file it opened: were the path replaced or removed under a
+        # running run (a `git stash` or checkout, a sync tool), its epochs would go on into a
+        # file nobody reads. Stop instead: every complete epoch's checkpoint is kept.
+        if _file_identity(self.path) != self._file:
+            raise fail(
+                self.path,
+                "was replaced or removed while this run was writing it (another program "
+                "touched the run directory); stopped so that no epoch's metrics are lost",
+            )
 
     def __enter__(self) -> Metrics:
         return self
@@ -123,6 +144,7 @@ class Metrics:
             for m, v in ms.items()
         ]
         evals = tuple(db_value(epoch_values.get(c)) for c in EPOCH_COLUMNS)
+        self._check_same_file()
         try:
             with self.conn:  # one transaction: all of the epoch or none of it
                 for table in _TABLES:
