@@ -94,6 +94,35 @@ def test_sigterm_stops_a_run_as_ctrl_c_does(tmp_path: Path, four_epochs) -> None
         assert np.array_equal(array, b.arrays[name], equal_nan=True), name
 
 
+def test_metrics_replaced_mid_run_stop_it_and_resume_rebuilds_them(tmp_path, four_epochs) -> None:
+    # A `git stash` in the repository puts an older metrics.sqlite under a running run: the
+    # run stops at its next epoch naming the file, and resuming it rebuilds the rows from the
+    # checkpoints, equal to the uninterrupted run's.
+    from hcce.experiments.runner import run_experiment
+    from hcce.store import StoreError
+
+    path, clean = four_epochs
+    out = tmp_path / "stashed"
+    older = tmp_path / "older.sqlite"
+
+    def after(state, _log) -> None:
+        db = out / "metrics.sqlite"
+        if state.epoch == 1:
+            older.write_bytes(db.read_bytes())
+        if state.epoch == 2:
+            older.replace(db)  # what a stash and its pop leave: a new file, epoch 1's rows
+
+    with pytest.raises(StoreError, match=r"metrics\.sqlite: was replaced or removed"):
+        run_experiment(path, out, on_epoch=after)
+    with store.RunDir.open(out) as run:
+        assert run.checkpoints.epochs() == [1, 2] and run.status == "running"
+    result = CliRunner().invoke(app, ["resume", str(out)])
+    assert result.exit_code == 0, result.output
+    ma, mb = store.RunDir.open(clean).metrics(), store.RunDir.open(out).metrics()
+    for table in ("species", "measures"):
+        assert ma.rows(table) == mb.rows(table), table
+
+
 def test_sigterm_raises_keyboard_interrupt_inside_a_command_only() -> None:
     from hcce.cli import sigterm_stops_like_ctrl_c
 
