@@ -66,14 +66,13 @@ def measure(
     """Seconds per epoch per backend, and whether their epoch logs agree bit for bit.
     ``experiment``: a shipped name or file without source runs (default ``demo-motor``;
     ``motor`` is the paper-scale stage 0: 740 evaluations, 2400 steps)."""
-    import logging
-
     import ray
 
     from hcce import parallel
     from hcce.experiments.evaluator import backend_evaluator
     from hcce.experiments.runner import prepare, resolve_experiment
     from hcce.experiments.spec import experiment_from_text
+    from hcce.parallel.ray_backend import connect
 
     exp = experiment_from_text(QUICK) if quick else resolve_experiment(experiment or "demo-motor")
     setup = prepare(exp, {}, brain)
@@ -81,15 +80,8 @@ def measure(
     cpus = max(2, cpus or 1)
     seconds, logs = {}, {}
     seconds["local"], logs["local"] = _epoch_seconds(setup, setup.evaluator, repeats)
-    own = not ray.is_initialized()  # a test hands it a running cluster
     start = time.perf_counter()
-    if own:
-        ray.init(
-            num_cpus=cpus,
-            include_dashboard=False,
-            log_to_driver=False,
-            logging_level=logging.WARNING,
-        )
+    own = connect(None, cpus)  # False where a test hands it a running cluster
     cpus = min(cpus, int(ray.cluster_resources().get("CPU", cpus)))
     seconds["ray start-up"] = time.perf_counter() - start
     try:
