@@ -164,7 +164,9 @@ def lifetimes(
         return _lifetimes(params, keys, schedule, lesion, config, reducer, trace)
     n, per_group = batch // size, batch // groups
     # The brains prepared once for the whole batch (each repeated row once), then handed to
-    # the scans batch by batch: the same buffers as each scan preparing its own rows.
+    # the scans batch by batch: the same buffers as each scan preparing its own rows. Where
+    # the backend cannot split them (pieces None) each scan prepares its own and XLA drops
+    # this unused whole-batch packing.
     prepared = _prepare(params, batch, config)
     pieces = brain_ops(config.backend, config.threads, config.groups).split_prepared(prepared, n)
     params = repeat_rows(params, batch // params_rows(params))
