@@ -326,7 +326,8 @@ def run(
     ),
     resume: bool = typer.Option(False, help="continue an unfinished run in --out"),
     allow_other_build: bool = typer.Option(
-        False, help="with --resume: go on where the run's epochs ran on another build class"
+        False,
+        help="with --resume: go on where the run's epochs ran on another build class or env step",
     ),
     sets: list[str] = typer.Option(
         [], "--set", help="KEY=VALUE override of the experiment, value as TOML (repeatable)"
@@ -382,7 +383,7 @@ def resume(
         None, help="continue in this new directory instead (a copy; RUN is left as it is)"
     ),
     allow_other_build: bool = typer.Option(
-        False, help="go on where the run's epochs ran on another build class (recorded)"
+        False, help="go on where the run's epochs ran on another build class or env step (recorded)"
     ),
     sets: list[str] = typer.Option(
         [], "--set", help="with --out: KEY=VALUE change of the copy's experiment (repeatable)"

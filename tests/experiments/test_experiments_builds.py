@@ -71,6 +71,37 @@ def test_resume_on_another_build_is_refused_unless_allowed(tmp_path: Path) -> No
     assert champion["meta"]["build"] == recorded
 
 
+def test_resume_under_another_env_step_is_refused_unless_allowed(tmp_path: Path) -> None:
+    # A run keeps the step outside the brain it began with: a default that changes later
+    # (or another --set) must not switch a run half-way without a word.
+    out = _stopped_run(tmp_path, "env")
+    assert store.RunDir.open(out).info["backend"]["env"] == "xla"  # the jax brain's step
+
+    def began_native(info):
+        info["backend"]["env"] = "native"
+
+    _edit_run_json(out, began_native)
+    refused = CliRunner().invoke(app, ["resume", str(out)])
+    assert refused.exit_code == 2
+    line = refused.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    assert "env step: native -> xla" in line and "--allow-other-build" in line
+    assert not store.RunDir.open(out).info["resumes"]  # nothing written
+    allowed = CliRunner().invoke(app, ["resume", str(out), "--allow-other-build"])
+    assert allowed.exit_code == 0, allowed.output
+    (entry,) = store.RunDir.open(out).info["resumes"]
+    assert entry["env"] == "xla" and entry["build_changed"] == ["env step: native -> xla"]
+
+
+def test_the_env_step_a_run_records_is_its_latest_resumes() -> None:
+    from hcce.experiments.runner import recorded_env
+
+    assert recorded_env({"backend": {"build": {}}}) == "xla"  # before the native step existed
+    assert recorded_env({"backend": {"env": "native"}}) == "native"
+    later = {"backend": {"env": "native"}, "resumes": [{"env": "xla"}, {"build": {}}]}
+    assert recorded_env(later) == "xla"
+
+
 def test_an_older_run_without_a_build_record_goes_on(tmp_path: Path) -> None:
     out = _stopped_run(tmp_path, "old")
 

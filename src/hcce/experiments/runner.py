@@ -211,20 +211,23 @@ class OtherBuild(ExperimentError):
 
 
 def resume_build(
-    out: Path, current: dict, allow_other_build: bool, notify: Callable[[str], None]
+    out: Path, current: dict, env: str, allow_other_build: bool, notify: Callable[[str], None]
 ) -> dict:
-    """What a resume of the run in ``out`` records of its build class (``{}`` for a fresh
-    start). Refuses another class than the run's latest epochs ran on unless
-    ``allow_other_build``: from there its numbers are no longer those of an uninterrupted
-    run. A run that records none (an older format) goes on, saying so."""
+    """What a resume of the run in ``out`` records of its build class and env step (``{}``
+    for a fresh start). Refuses another class, or another step outside the brain (``env``:
+    ``xla`` or ``native``), than the run's latest epochs ran on unless ``allow_other_build``:
+    from there its numbers are no longer those of an uninterrupted run. A run that records
+    no build (an older format) goes on, saying so."""
     if not store.RunDir.exists(out):
         return {}
-    recorded = store.RunDir.open(out).build
+    run = store.RunDir.open(out)
+    env_diff = [f"env step: {was} -> {env}"] if (was := recorded_env(run.info)) != env else []
+    recorded = run.build
     if recorded is None:
         notify(f"{out}: {builds.UNKNOWN} (its epochs so far record none); going on with "
                f"{builds.describe(current)}")  # fmt: skip
-        return {"build": current, "build_changed": ["unknown -> this build"]}
-    diff = builds.differences(recorded, current)
+        return {"build": current, "env": env, "build_changed": ["unknown -> this build"]}
+    diff = builds.differences(recorded, current) + env_diff
     if diff and not allow_other_build:
         raise OtherBuild(
             f"{out}: its epochs ran on another build class ({'; '.join(diff)}); from here "
@@ -233,7 +236,17 @@ def resume_build(
     if diff:
         notify(f"{out}: going on on another build class ({'; '.join(diff)}), as allowed; "
                "recorded in run.json")  # fmt: skip
-    return {"build": current, "build_changed": diff or None}
+    return {"build": current, "env": env, "build_changed": diff or None}
+
+
+def recorded_env(info: Mapping) -> str:
+    """The step outside the brain a run's latest epochs ran on: its last resume's, else its
+    start's. Runs that record none ran the XLA step: it was the only one then."""
+    for entry in reversed(info.get("resumes") or []):
+        if isinstance(entry, dict) and entry.get("env"):
+            return entry["env"]
+    backend = info.get("backend")
+    return (backend.get("env") if isinstance(backend, dict) else None) or "xla"
 
 
 def run_experiment(
@@ -311,11 +324,15 @@ def run_experiment(
         )
         described = evaluate.describe()
         engine = with_chunk(engine, evaluate.chunk_size)  # the evaluating device's shape
-        record = resume_build(out, described["build"], allow_other_build, notify) if resume else {}
+        env = env_step_of(exp, evaluate.brain)
+        record = (
+            resume_build(out, described["build"], env, allow_other_build, notify)
+            if resume else {}
+        )  # fmt: skip
         run = stack.enter_context(
             store.RunDir.create(
                 out, exp.text, exp.name, seed=seed, resume=resume, meta=meta,
-                backend={"brain": evaluate.brain, "env": env_step_of(exp, evaluate.brain),
+                backend={"brain": evaluate.brain, "env": env,
                          "platform": platform.machine(), "jax": _jax_info(), **described},
                 resume_record=record,
                 keep=keep,
