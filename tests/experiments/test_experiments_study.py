@@ -102,6 +102,21 @@ def test_a_killed_study_goes_on_to_the_uninterrupted_result(tmp_path, monkeypatc
             assert np.array_equal(array, y.arrays[name], equal_nan=True), (stage, name)
 
 
+def test_a_new_seed_on_an_edited_experiment_is_refused(tmp_path) -> None:
+    # The study's seeds are draws of one pipeline: an experiment (or a base, or a shipped
+    # default) edited between seeds would mix two without a word.
+    study = _study(tmp_path, seeds=(3, 4), epochs=2)
+    st.run_study(study, tmp_path / "s", seeds=[3], say=lambda _: None)
+    q1 = tmp_path / "q1.toml"
+    q1.write_text(q1.read_text().replace("pair_steps = 40", "pair_steps = 41"))
+    with pytest.raises(ExperimentError, match="stage 'q1' now resolves to another experiment "
+                       "than seed-3 ran") as caught:  # fmt: skip
+        st.run_study(study, tmp_path / "s", seeds=[4], say=lambda _: None)
+    assert "\n" not in str(caught.value)
+    assert not (tmp_path / "s" / "seed-4" / "q1").exists()  # nothing started
+    assert store.RunDir.open(tmp_path / "s" / "seed-3" / "q1").status == "finished"
+
+
 def test_check_and_test_streams_are_disjoint() -> None:
     seeds = range(0, 50)
     checks = {st.check_seed(s, e) for s in seeds for e in range(1, st.MAX_EPOCHS + 1)}

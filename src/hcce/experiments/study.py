@@ -309,6 +309,37 @@ def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
     return out
 
 
+def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, text: str) -> None:
+    """Refuse to start a seed's stage on another experiment than the study's other seeds ran
+    it on: its file, a base it extends or a default of a shipped one edited since (their
+    config.toml is the resolved text they began with), the seeds would no longer be draws
+    of one pipeline. Its description may change."""
+    for other in sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml")):
+        if other.parent.parent.name == f"seed-{seed}":
+            continue
+        try:
+            ran = other.read_text(encoding="utf-8")
+        except OSError:
+            continue  # not a run this check can read: its own resume names what is wrong
+        if _pipeline(ran) != _pipeline(text):
+            raise ExperimentError(
+                f"{study_dir}: stage {stage.name!r} now resolves to another experiment than "
+                f"{other.parent.parent.name} ran ({other}); go on with the code it began with, "
+                "or start the study in a new directory"
+            )
+
+
+def _pipeline(text: str) -> dict | str:
+    """What an experiment's text says the pipeline is: its tables and values, comments,
+    layout and the top-level description aside (the text itself where it is malformed)."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return text
+    table.pop("description", None)
+    return table
+
+
 def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print) -> dict:
     """One seed's stage: run (or resume) it with a success check every ``check_every``
     epochs, stop at the first check met, then test the champion on the test stream."""
@@ -351,6 +382,8 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
 
     base.mkdir(parents=True, exist_ok=True)
     started = store.RunDir.exists(out)
+    if not started:
+        _check_same_experiment(study_dir, seed, stage, exp.text)
     # a run finished but untested (killed between the two): only the test is left
     if not (started and store.RunDir.open(out).status == "finished"):
         run_experiment(
