@@ -74,7 +74,8 @@ def test_bench_epoch_of_a_run(tmp_path) -> None:
     assert result.exit_code == 0, result.output
     out = json.loads(result.output.strip().splitlines()[-1])
     assert out["identical"] is True
-    assert out["epoch"] == 1 and out["chunks_timed"] == 1 and out["chunk_size"] == 64
+    assert out["epoch"] == 1 and out["parts_timed"] == 1
+    assert out["chunk_size"] == out["part_size"] == 64  # quick: one chunk
     assert 0.0 <= out["group_share"] <= 1.0
     if vector_width() <= 8:
         assert out["group_share"] > 0.0

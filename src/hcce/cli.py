@@ -240,7 +240,9 @@ def bench(
         2, min=1, help="XLA:CPU host devices to expose (set before JAX starts)"
     ),
     run: Path = typer.Option(None, "--run", help="epoch: the run whose next epoch to time"),
-    chunks: int = typer.Option(4, min=1, help="epoch: how many of its chunks to time"),
+    chunks: int = typer.Option(
+        4, min=1, help="epoch: how many parts of it to time (4 chunks each; --quick: one chunk)"
+    ),
 ) -> None:
     """Run a benchmark and print throughput ratios measured side by side (default: the
     closed-loop rollout of the stage-2 model, docs/model.md §9; ``epoch --run DIR``: a run's next

@@ -1,8 +1,9 @@
 """Benchmark of an actual epoch (``hcce bench epoch --run DIR``, model.md §9): the assemblies the
 run's next epoch evaluates (rebuilt from its newest checkpoint exactly as ``hcce run`` builds
-them: variation, coverage, distinct networks), evaluated chunk by chunk as an epoch evaluates
-them, with the native kernel's group path on and off and with the native env step
-(``[evaluation] env = "native"``), side by side in one process.
+them: variation, coverage, distinct networks), evaluated as an epoch evaluates them
+(``Evaluator.map``: chunk by chunk, 4 chunks a call under the native env step), with the native
+kernel's group path on and off and with the native env step (``[evaluation] env =
+"native"``), side by side in one process.
 
 Random genomes (``hcce bench``) share nothing; an evolution's batch shares a lot: frozen
 species are one individual for every assembly, a coverage row differs from the best assembly
@@ -11,7 +12,8 @@ in one species, and sorted unique assemblies put those next to each other. The g
 numbers bit for bit: the benchmark hashes every chunk's measures under both and reports
 whether they agree. It prints assembly-steps/s of both, their ratio, the share of (group,
 agent) pairs that took the group path, and the epoch's wall time projected from the chunks
-timed (and a run of the experiment's epochs at that epoch's size).
+timed (and a run of the experiment's epochs at that epoch's size). ``quick``: one chunk of
+a short world.
 """
 
 from __future__ import annotations
@@ -81,7 +83,6 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
     exp, batch, key, epoch = next_epoch(Path(run_dir), quick)
     ev = exp.evaluation
     size = ev.chunk_size or len(next(iter(batch.values())))
-    parts = batch_chunks(batch, size, 1 if quick else chunks)
     native = dataclasses.replace(exp, evaluation=dataclasses.replace(ev, env="native"))
     # group path on / off (the XLA step outside the brain), and the group path with the
     # native env step (hcce.brain.native_env: its own last bits, so its own measures)
@@ -90,32 +91,46 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
         "tiles": Evaluator(exp, "native", lifetimes=ev.lifetimes, groups=False),
         "native_env": Evaluator(native, "native", lifetimes=ev.lifetimes, groups=True),
     }
+    # Each variant evaluates a part as a run does (Evaluator.map: its chunks, several a call
+    # where the variant merges them); a part is the most chunks any variant takes a call.
+    merges = 1 if quick else max(e.merges() for e in evaluators.values())
+    call = size * merges
+    parts = batch_chunks(batch, call, 1 if quick else chunks)
+
+    def evaluated(evaluate, part) -> dict:
+        outs = evaluate.map(batch_chunks(part, size), key)
+        return {t: {m: np.concatenate([o[t][m] for o in outs]) for m in ms}
+                for t, ms in outs[0].items()}  # fmt: skip
+
     for evaluate in evaluators.values():  # compile all first
-        jax.block_until_ready(evaluate(parts[0], key))
+        jax.block_until_ready(evaluated(evaluate, parts[0]))
     seconds = {name: [] for name in evaluators}
     digests = {name: [] for name in evaluators}
     gap = 0.0  # the largest difference of a pattern measure, native env against the XLA step
-    for part in parts:  # alternate the variants chunk by chunk: all see the same machine
+    for part in parts:  # alternate the variants part by part: all see the same machine
         outs = {}
         for name, evaluate in evaluators.items():
             start = time.perf_counter()
-            outs[name] = evaluate(part, key)
+            outs[name] = evaluated(evaluate, part)
             seconds[name].append(time.perf_counter() - start)
             digests[name].append(_digest(outs[name]))
         for task, ms in outs["groups"].items():
             for m in MEASURES:
                 if m in ms:
                     gap = max(gap, float(np.max(np.abs(outs["native_env"][task][m] - ms[m]))))
-    steps = size * len(exp.tasks) * ev.lifetimes * exp.world.lifetime_steps
+    steps = call * len(exp.tasks) * ev.lifetimes * exp.world.lifetime_steps
     rate = {name: steps * len(s) / sum(s) for name, s in seconds.items()}
     n_eval = len(next(iter(batch.values())))
-    epoch_s = {name: -(-n_eval // size) * sum(s) / len(parts) for name, s in seconds.items()}
+    # the epoch's chunks (the last padded) in parts of `merges` (the last maybe fewer)
+    n_parts = -(-n_eval // size) / merges
+    epoch_s = {name: n_parts * sum(s) / len(parts) for name, s in seconds.items()}
     return {
         "run": str(run_dir),
         "epoch": epoch,
         "evaluations": n_eval,
         "chunk_size": size,
-        "chunks_timed": len(parts),
+        "part_size": call,
+        "parts_timed": len(parts),
         "assembly_steps_per_s": rate["groups"],
         "assembly_steps_per_s_tiles_only": rate["tiles"],
         "assembly_steps_per_s_native_env": rate["native_env"],
@@ -153,7 +168,7 @@ def run(
     table.add_row("group path, native env step", f"{out['assembly_steps_per_s_native_env']:,.0f}")
     console.print(table)
     for key in ("group_ratio", "group_share", "identical", "native_env_ratio",
-                "native_env_max_pattern_diff", "chunks_timed", "epoch_seconds",
+                "native_env_max_pattern_diff", "parts_timed", "epoch_seconds",
                 "projected_run_minutes", "projected_run_minutes_native_env"):  # fmt: skip
         value = out[key]
         console.print(f"  {key}: {value:.4g}" if isinstance(value, float) else f"  {key}: {value}")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -150,6 +151,11 @@ def plan_lifetimes(
     return params, keys, jnp.asarray(np.repeat(schedules, k, 0)), jnp.asarray(mask)
 
 
+# Chunks a native closed-loop call takes at once (Evaluator.merges): 256 assemblies of the
+# shipped stage 2, the size measured; a run's last call takes what is left (up to 4 shapes).
+NATIVE_MERGES = 4
+
+
 @dataclass(frozen=True)
 class Evaluator:
     """A callable ``evaluate(batch, key) -> {task: {measure: [K]}}`` for one experiment."""
@@ -179,6 +185,36 @@ class Evaluator:
             t: {m: v.mean(0).astype(np.float64) for m, v in ms.items() if v.ndim == 2}
             for t, ms in per_lifetime.items()
         }
+
+    def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key: jax.Array) -> list[dict]:
+        """``[self(chunk, key) for chunk in chunks]``, runs of up to :meth:`merges`
+        consecutive chunks evaluated in one call (the engine's ``evaluate.map``)."""
+        m = self.merges()
+        out = []
+        for at in range(0, len(chunks), m):
+            group = chunks[at : at + m]
+            if len(group) == 1:
+                out.append(self(group[0], key))
+                continue
+            sizes = [len(next(iter(c.values()))) for c in group]
+            merged = self({n: np.concatenate([c[n] for c in group]) for n in group[0]}, key)
+            edges = np.cumsum([0, *sizes])
+            out += [
+                {t: {m_: v[a:b] for m_, v in ms.items()} for t, ms in merged.items()}
+                for a, b in itertools.pairwise(edges)
+            ]
+        return out
+
+    def merges(self) -> int:
+        """Chunks one evaluation call takes at once. Under the native env step a call is one
+        closed loop in the kernel whose results do not depend on the call's shape (its sums
+        have a fixed order, hcce.neural.ordered; its env step is the same code per row), and
+        a bigger call gives its groups more assemblies to share structure among and its
+        devices fewer joins: 4 chunks, the same numbers, 1.06-1.11x on real stage-2 epochs
+        (docs/performance.md). Elsewhere one chunk a call: under the XLA step (scans of 16)
+        merging measured no gain, and the JAX brain step's products may differ in the last
+        bits between shapes."""
+        return NATIVE_MERGES if self._config.env == "native" else 1
 
     def _arguments(self, batch: Mapping[str, np.ndarray], key: jax.Array):
         """The rollout's arguments: every (task, lifetime) of the K assemblies on the batch."""

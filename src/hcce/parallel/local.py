@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -11,8 +11,9 @@ from hcce.brain.build_class import build_class
 
 
 class LocalBackend:
-    """``evaluate(batch, key)`` by the evaluator ``factory`` builds, in this process (no
-    ``map``: the engine evaluates the chunks one after the other)."""
+    """``evaluate(batch, key)`` by the evaluator ``factory`` builds, in this process; its
+    ``map`` is the evaluator's (the chunks one after the other, several a call where the
+    brain's numbers do not depend on the call's shape)."""
 
     name = "local"
 
@@ -23,6 +24,10 @@ class LocalBackend:
 
     def __call__(self, batch: Mapping[str, np.ndarray], key) -> dict:
         return self.evaluator(batch, key)
+
+    def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key) -> list[dict]:
+        mapped = getattr(self.evaluator, "map", None)  # a test's stand-in may have none
+        return mapped(chunks, key) if callable(mapped) else [self(c, key) for c in chunks]
 
     def describe(self) -> dict:
         return {

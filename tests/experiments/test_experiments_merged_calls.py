@@ -1,0 +1,78 @@
+"""Several chunks in one call of the native closed loop (env = "native"): the engine's table
+equals the one of a call per chunk bit for bit (the tail shorter than a full call, the last
+chunk padded); under the XLA step and with the JAX brain one chunk a call."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from experiment_cases import STAGE_1
+from hcce import coevo
+from hcce.coevo.engine import batch_chunks
+from hcce.experiments.evaluator import NATIVE_MERGES, Evaluator
+from hcce.experiments.spec import experiment_from_text
+from hcce.neural.native import available
+
+CHUNK = 8
+
+
+def _batch(exp, k: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(11)
+    return {n: rng.uniform(size=(k, d)) for n, d in exp.model.genome_lengths().items()}
+
+
+def _with_env(env: str):
+    base = experiment_from_text(STAGE_1, "s1")
+    return dataclasses.replace(base, evaluation=dataclasses.replace(base.evaluation, env=env))
+
+
+@pytest.mark.skipif(not available(), reason="needs the native kernel")
+def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
+    exp = _with_env("native")
+    evaluator = Evaluator(exp, "native", lifetimes=2)
+    assert evaluator.merges() == NATIVE_MERGES > 1
+    # 6 chunks (the last padded): one call of 4 chunks, then one of 2
+    batch = _batch(exp, CHUNK * (NATIVE_MERGES + 1) + 3)
+    key = jax.random.key(4)
+    calls = []
+
+    def one_chunk_a_call(chunk, k):  # no map: the engine calls it chunk by chunk
+        calls.append(len(next(iter(chunk.values()))))
+        return evaluator(chunk, k)
+
+    merged = coevo.evaluate_batch(evaluator, batch, key, CHUNK)
+    apart = coevo.evaluate_batch(one_chunk_a_call, batch, key, CHUNK)
+    assert calls == [CHUNK] * (NATIVE_MERGES + 2)
+    for task, ms in apart.items():
+        for m, v in ms.items():
+            assert merged[task][m].shape == v.shape == (len(batch["A"]),)
+            assert np.array_equal(merged[task][m], v, equal_nan=True), (task, m)
+    assert any(np.ptp(v) > 0 for v in apart["ss"].values())  # the assemblies do differ
+
+
+@pytest.mark.parametrize("brain, env", [("jax", "xla"), ("native", "xla")])
+def test_elsewhere_one_chunk_a_call(brain: str, env: str) -> None:
+    if brain == "native" and not available():
+        pytest.skip("needs the native kernel")
+    exp = _with_env(env)
+    evaluator = Evaluator(exp, brain, lifetimes=1)
+    assert evaluator.merges() == 1
+    batch = _batch(exp, 2 * CHUNK)
+    chunks = batch_chunks(batch, CHUNK)
+    seen = []
+    real = Evaluator.__call__
+
+    def spy(self, chunk, key):
+        seen.append(len(next(iter(chunk.values()))))
+        return real(self, chunk, key)
+
+    try:
+        Evaluator.__call__ = spy
+        evaluator.map(chunks, jax.random.key(0))
+    finally:
+        Evaluator.__call__ = real
+    assert seen == [CHUNK, CHUNK]
