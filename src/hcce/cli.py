@@ -433,6 +433,8 @@ def resume(
             gpus_per_worker=gpus_per_worker,
             on_epoch=progress.callback(), command=" ".join(["hcce", *sys.argv[1:]]),
             allow_other_build=allow_other_build, notify=_note,
+            # a copy under --set is a changed experiment, its env step maybe among the changes
+            allow_other_env=allow_other_build or bool(sets),
         )  # fmt: skip
     console.print(f"run finished: {run_dir} (champion {champion})")
 

@@ -75,7 +75,7 @@ def test_resume_under_another_env_step_is_refused_unless_allowed(tmp_path: Path)
     # A run keeps the step outside the brain it began with: a default that changes later
     # (or another --set) must not switch a run half-way without a word.
     out = _stopped_run(tmp_path, "env")
-    assert store.RunDir.open(out).info["backend"]["env"] == "xla"  # the jax brain's step
+    assert store.RunDir.open(out).info["backend"]["env"] == "xla"  # the experiment's default
 
     def began_native(info):
         info["backend"]["env"] = "native"
@@ -93,9 +93,27 @@ def test_resume_under_another_env_step_is_refused_unless_allowed(tmp_path: Path)
     assert entry["env"] == "xla" and entry["build_changed"] == ["env step: native -> xla"]
 
 
-def test_the_env_step_a_run_records_is_its_latest_resumes() -> None:
-    from hcce.experiments.runner import recorded_env
+def test_a_copy_keeps_the_env_step_its_source_last_ran(tmp_path: Path) -> None:
+    # A run begun under native and resumed (allowed) under xla: its copy goes on under xla
+    # without a word, and is refused under native, its start's step.
+    out = _stopped_run(tmp_path, "src")
 
+    def resumed_under_xla(info):
+        info["backend"]["env"] = "native"
+        info["resumes"] = [{"env": "xla", "build": info["backend"]["build"]}]
+
+    _edit_run_json(out, resumed_under_xla)
+    copy = tmp_path / "copy"
+    result = CliRunner().invoke(app, ["resume", str(out), "--out", str(copy), "--epochs", "2"])
+    assert result.exit_code == 0, result.output
+    info = store.RunDir.open(copy).info
+    assert info["backend"]["env"] == "xla" and info["status"] == "finished"
+    (entry,) = info["resumes"]
+    assert entry["env"] == "xla" and entry["build_changed"] is None
+
+
+def test_the_env_step_a_run_records_is_its_latest_resumes() -> None:
+    recorded_env = store.latest_env
     assert recorded_env({"backend": {"build": {}}}) == "xla"  # before the native step existed
     assert recorded_env({"backend": {"env": "native"}}) == "native"
     later = {"backend": {"env": "native"}, "resumes": [{"env": "xla"}, {"build": {}}]}

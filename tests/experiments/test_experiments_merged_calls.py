@@ -13,9 +13,10 @@ import pytest
 from experiment_cases import STAGE_1
 from hcce import coevo
 from hcce.coevo.engine import batch_chunks
-from hcce.experiments.evaluator import NATIVE_MERGES, Evaluator
+from hcce.experiments.evaluator import NATIVE_MERGES, Evaluator, backend_evaluator
 from hcce.experiments.spec import experiment_from_text
 from hcce.neural.native import available
+from hcce.parallel.local import LocalBackend
 
 CHUNK = 8
 
@@ -23,6 +24,23 @@ CHUNK = 8
 def _batch(exp, k: int) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(11)
     return {n: rng.uniform(size=(k, d)) for n, d in exp.model.genome_lengths().items()}
+
+
+class _spied:
+    """The evaluator, its calls' sizes recorded (its map calls itself through here)."""
+
+    def __init__(self, evaluator: Evaluator, calls: list) -> None:
+        self.evaluator, self.calls = evaluator, calls
+
+    def __call__(self, batch, key):
+        self.calls.append(len(next(iter(batch.values()))))
+        return self.evaluator(batch, key)
+
+    def map(self, chunks, key):
+        return Evaluator.map(self, chunks, key)
+
+    def merges(self) -> int:
+        return self.evaluator.merges()
 
 
 def _with_env(env: str):
@@ -44,13 +62,19 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
         calls.append(len(next(iter(chunk.values()))))
         return evaluator(chunk, k)
 
-    merged = coevo.evaluate_batch(evaluator, batch, key, CHUNK)
+    merged = coevo.evaluate_batch(_spied(evaluator, calls), batch, key, CHUNK)
+    assert calls == [CHUNK * NATIVE_MERGES, CHUNK * 2]  # the engine did merge them
+    calls.clear()
     apart = coevo.evaluate_batch(one_chunk_a_call, batch, key, CHUNK)
     assert calls == [CHUNK] * (NATIVE_MERGES + 2)
+    # the path a run takes: the local backend's map is the evaluator's
+    backend = LocalBackend(backend_evaluator, exp, "native", 2)
+    through = coevo.evaluate_batch(backend, batch, key, CHUNK)
     for task, ms in apart.items():
         for m, v in ms.items():
             assert merged[task][m].shape == v.shape == (len(batch["A"]),)
             assert np.array_equal(merged[task][m], v, equal_nan=True), (task, m)
+            assert np.array_equal(through[task][m], v, equal_nan=True), (task, m)
     assert any(np.ptp(v) > 0 for v in apart["ss"].values())  # the assemblies do differ
 
 

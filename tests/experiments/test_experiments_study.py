@@ -117,6 +117,38 @@ def test_a_new_seed_on_an_edited_experiment_is_refused(tmp_path) -> None:
     assert store.RunDir.open(tmp_path / "s" / "seed-3" / "q1").status == "finished"
 
 
+def _edit_env(run_dir: Path, env: str) -> None:
+    info = json.loads((run_dir / "run.json").read_text())
+    info["backend"]["env"] = env
+    (run_dir / "run.json").write_text(json.dumps(info))
+
+
+def test_a_study_never_goes_on_under_another_env_step(tmp_path, monkeypatch) -> None:
+    # A default changed in the code leaves every config.toml as it was: the env step each
+    # seed's run.json records is what tells the pipelines apart, for a new seed and a resume.
+    study = _study(tmp_path, seeds=(3, 4, 5), epochs=2)
+    st.run_study(study, tmp_path / "s", seeds=[3], say=lambda _: None)
+    _edit_env(tmp_path / "s" / "seed-3" / "q1", "native")
+    with pytest.raises(ExperimentError, match="would run under the env step 'xla', seed-3 ran "
+                       "under 'native'"):  # fmt: skip
+        st.run_study(study, tmp_path / "s", seeds=[4], say=lambda _: None)
+    assert not (tmp_path / "s" / "seed-4" / "q1").exists()
+    _edit_env(tmp_path / "s" / "seed-3" / "q1", "xla")
+
+    def killed(line: str) -> None:
+        if "epoch 2: check" in line:
+            raise KeyboardInterrupt
+
+    _pass_from_epoch(monkeypatch, 99, [])
+    longer = _study(tmp_path, seeds=(3, 4, 5), epochs=4)
+    with pytest.raises(KeyboardInterrupt):
+        st.run_study(longer, tmp_path / "k", seeds=[5], say=killed)
+    _edit_env(tmp_path / "k" / "seed-5" / "q1", "native")  # as if begun under native
+    with pytest.raises(ExperimentError, match=r"env step: native -> xla.*code the study began"):
+        st.run_study(longer, tmp_path / "k", seeds=[5], say=lambda _: None)
+    assert store.RunDir.open(tmp_path / "k" / "seed-5" / "q1").status != "finished"
+
+
 def test_check_and_test_streams_are_disjoint() -> None:
     seeds = range(0, 50)
     checks = {st.check_seed(s, e) for s in seeds for e in range(1, st.MAX_EPOCHS + 1)}

@@ -137,7 +137,8 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
         "group_ratio": rate["groups"] / rate["tiles"],
         "native_env_ratio": rate["native_env"] / rate["groups"],
         "native_env_max_pattern_diff": gap,
-        "group_share": group_share(exp, parts),
+        # of the chunks, as the XLA step's variants call the kernel
+        "group_share": group_share(exp, [c for p in parts for c in batch_chunks(p, size)]),
         "identical": digests["groups"] == digests["tiles"],
         "epoch_seconds": epoch_s["groups"],
         "projected_run_minutes": epoch_s["groups"] * exp.epochs / 60,

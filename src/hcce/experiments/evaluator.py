@@ -189,10 +189,10 @@ class Evaluator:
     def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key: jax.Array) -> list[dict]:
         """``[self(chunk, key) for chunk in chunks]``, runs of up to :meth:`merges`
         consecutive chunks evaluated in one call (the engine's ``evaluate.map``)."""
-        m = self.merges()
+        merges = self.merges()
         out = []
-        for at in range(0, len(chunks), m):
-            group = chunks[at : at + m]
+        for at in range(0, len(chunks), merges):
+            group = chunks[at : at + merges]
             if len(group) == 1:
                 out.append(self(group[0], key))
                 continue
@@ -200,7 +200,7 @@ class Evaluator:
             merged = self({n: np.concatenate([c[n] for c in group]) for n in group[0]}, key)
             edges = np.cumsum([0, *sizes])
             out += [
-                {t: {m_: v[a:b] for m_, v in ms.items()} for t, ms in merged.items()}
+                {t: {m: v[a:b] for m, v in ms.items()} for t, ms in merged.items()}
                 for a, b in itertools.pairwise(edges)
             ]
         return out

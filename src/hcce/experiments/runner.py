@@ -211,42 +211,45 @@ class OtherBuild(ExperimentError):
 
 
 def resume_build(
-    out: Path, current: dict, env: str, allow_other_build: bool, notify: Callable[[str], None]
+    out: Path,
+    current: dict,
+    env: str,
+    allow_other_build: bool,
+    notify: Callable[[str], None],
+    allow_other_env: bool = False,
 ) -> dict:
     """What a resume of the run in ``out`` records of its build class and env step (``{}``
-    for a fresh start). Refuses another class, or another step outside the brain (``env``:
-    ``xla`` or ``native``), than the run's latest epochs ran on unless ``allow_other_build``:
-    from there its numbers are no longer those of an uninterrupted run. A run that records
-    no build (an older format) goes on, saying so."""
+    for a fresh start). Refuses another class than the run's latest epochs ran on unless
+    ``allow_other_build``, and another step outside the brain (``env``: ``xla`` or
+    ``native``) unless ``allow_other_env``: from there its numbers are no longer those of an
+    uninterrupted run. A run that records no build (an older format) goes on, saying so."""
     if not store.RunDir.exists(out):
         return {}
     run = store.RunDir.open(out)
-    env_diff = [f"env step: {was} -> {env}"] if (was := recorded_env(run.info)) != env else []
+    was = store.latest_env(run.info)
+    env_diff = [f"env step: {was} -> {env}"] if was != env else []
+    if env_diff and not allow_other_env:
+        raise OtherBuild(
+            f"{out}: its epochs ran on another env step ({env_diff[0]}); from here its "
+            "numbers would not be an uninterrupted run's"
+        )
     recorded = run.build
     if recorded is None:
         notify(f"{out}: {builds.UNKNOWN} (its epochs so far record none); going on with "
                f"{builds.describe(current)}")  # fmt: skip
-        return {"build": current, "env": env, "build_changed": ["unknown -> this build"]}
-    diff = builds.differences(recorded, current) + env_diff
-    if diff and not allow_other_build:
+        changed = ["unknown -> this build", *env_diff]
+        return {"build": current, "env": env, "build_changed": changed}
+    build_diff = builds.differences(recorded, current)
+    if build_diff and not allow_other_build:
         raise OtherBuild(
-            f"{out}: its epochs ran on another build class ({'; '.join(diff)}); from here "
-            "its numbers would not be an uninterrupted run's"
+            f"{out}: its epochs ran on another build class ({'; '.join(build_diff)}); from "
+            "here its numbers would not be an uninterrupted run's"
         )
+    diff = build_diff + env_diff
     if diff:
-        notify(f"{out}: going on on another build class ({'; '.join(diff)}), as allowed; "
-               "recorded in run.json")  # fmt: skip
+        notify(f"{out}: going on on another build class or env step ({'; '.join(diff)}), "
+               "as allowed; recorded in run.json")  # fmt: skip
     return {"build": current, "env": env, "build_changed": diff or None}
-
-
-def recorded_env(info: Mapping) -> str:
-    """The step outside the brain a run's latest epochs ran on: its last resume's, else its
-    start's. Runs that record none ran the XLA step: it was the only one then."""
-    for entry in reversed(info.get("resumes") or []):
-        if isinstance(entry, dict) and entry.get("env"):
-            return entry["env"]
-    backend = info.get("backend")
-    return (backend.get("env") if isinstance(backend, dict) else None) or "xla"
 
 
 def run_experiment(
@@ -265,6 +268,7 @@ def run_experiment(
     on_epoch: OnEpoch | None = None,
     command: str = "",
     allow_other_build: bool = False,
+    allow_other_env: bool | None = None,
     notify: Callable[[str], None] = lambda text: None,
     sets: Sequence[str] = (),
     stop: Stop | None = None,
@@ -278,7 +282,8 @@ def run_experiment(
     evaluated (``local`` or ``ray``, :mod:`hcce.parallel`; ``address``, ``workers`` and
     ``gpus_per_worker`` for ``ray``). The backend starts (and is checked) before anything
     is written. A resume on another build class than the run's is refused unless
-    ``allow_other_build`` (:func:`resume_build`); ``notify`` hears what the run says;
+    ``allow_other_build``, on another env step unless ``allow_other_env`` (default: as
+    ``allow_other_build``; :func:`resume_build`); ``notify`` hears what the run says;
     ``sets``: ``KEY=VALUE`` overrides of the experiment (:mod:`hcce.experiments.compose`);
     ``stop(state, engine, evaluate)``: asked before each epoch whether to stop early (a
     study's success check), then the champion is chosen as at the end; ``keep``: which
@@ -326,7 +331,10 @@ def run_experiment(
         engine = with_chunk(engine, evaluate.chunk_size)  # the evaluating device's shape
         env = env_step_of(exp, evaluate.brain)
         record = (
-            resume_build(out, described["build"], env, allow_other_build, notify)
+            resume_build(
+                out, described["build"], env, allow_other_build, notify,
+                allow_other_build if allow_other_env is None else allow_other_env,
+            )
             if resume else {}
         )  # fmt: skip
         run = stack.enter_context(

@@ -52,7 +52,7 @@ from hcce import store
 from hcce.brain.model import where
 from hcce.experiments import replay as rp
 from hcce.experiments.criteria import REQUIRABLE, Thresholds, success_checks
-from hcce.experiments.spec import ExperimentError
+from hcce.experiments.spec import Experiment, ExperimentError
 from hcce.store import atomic
 
 FORMAT = "hcce.study"
@@ -309,23 +309,37 @@ def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
     return out
 
 
-def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, text: str) -> None:
+def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experiment) -> None:
     """Refuse to start a seed's stage on another experiment than the study's other seeds ran
-    it on: its file, a base it extends or a default of a shipped one edited since (their
-    config.toml is the resolved text they began with), the seeds would no longer be draws
-    of one pipeline. Its description may change."""
+    it on: its file, a base it extends or a shipped file edited since (their config.toml is
+    the resolved text they began with; the description may change), or another env step
+    (a default changed in the code: their run.json records the step they ran), the seeds
+    would no longer be draws of one pipeline."""
+    from hcce.brain.backend import resolve_backend
+    from hcce.experiments.evaluator import env_step_of
+
+    env = None
     for other in sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml")):
-        if other.parent.parent.name == f"seed-{seed}":
+        name = other.parent.parent.name
+        if name == f"seed-{seed}":
             continue
         try:
             ran = other.read_text(encoding="utf-8")
-        except OSError:
+            info = json.loads((other.parent / "run.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
             continue  # not a run this check can read: its own resume names what is wrong
-        if _pipeline(ran) != _pipeline(text):
+        if _pipeline(ran) != _pipeline(exp.text):
             raise ExperimentError(
                 f"{study_dir}: stage {stage.name!r} now resolves to another experiment than "
-                f"{other.parent.parent.name} ran ({other}); go on with the code it began with, "
-                "or start the study in a new directory"
+                f"{name} ran ({other}); go on with the code it began with, or start the "
+                "study in a new directory"
+            )
+        env = env or env_step_of(exp, resolve_backend(exp.evaluation.backend))
+        if store.latest_env(info) != env:
+            raise ExperimentError(
+                f"{study_dir}: stage {stage.name!r} would run under the env step {env!r}, "
+                f"{name} ran under {store.latest_env(info)!r}; go on with the code it began "
+                "with, or start the study in a new directory"
             )
 
 
@@ -343,7 +357,7 @@ def _pipeline(text: str) -> dict | str:
 def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print) -> dict:
     """One seed's stage: run (or resume) it with a success check every ``check_every``
     epochs, stop at the first check met, then test the champion on the test stream."""
-    from hcce.experiments.runner import resolve_experiment, run_experiment
+    from hcce.experiments.runner import OtherBuild, resolve_experiment, run_experiment
 
     base = study_dir / f"seed-{seed}"
     out, result_path = base / stage.name, base / f"{stage.name}.json"
@@ -383,16 +397,21 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     base.mkdir(parents=True, exist_ok=True)
     started = store.RunDir.exists(out)
     if not started:
-        _check_same_experiment(study_dir, seed, stage, exp.text)
+        _check_same_experiment(study_dir, seed, stage, exp)
     # a run finished but untested (killed between the two): only the test is left
     if not (started and store.RunDir.open(out).status == "finished"):
-        run_experiment(
-            stage.experiment, out, seed=seed, epochs=stage.epochs, resume=started,
-            sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
-            keep=store.KeepPolicy(last=1), notify=say,
-            allow_other_build=True,  # a study goes on on another machine, recorded in run.json
-            command=f"hcce study run {study.source} (seed {seed}, stage {stage.name})",
-        )  # fmt: skip
+        try:
+            run_experiment(
+                stage.experiment, out, seed=seed, epochs=stage.epochs, resume=started,
+                sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
+                keep=store.KeepPolicy(last=1), notify=say,
+                # a study goes on on another machine (recorded in run.json), never under
+                # another env step: that is another pipeline
+                allow_other_build=True, allow_other_env=False,
+                command=f"hcce study run {study.source} (seed {seed}, stage {stage.name})",
+            )  # fmt: skip
+        except OtherBuild as exc:
+            raise ExperimentError(f"{exc}; go on with the code the study began with") from None
     run = store.RunDir.open(out)
     epochs = run.latest_checkpoint() or 0
     met_at = next((e for e in sorted(checks) if checks[e]["met"]), None)

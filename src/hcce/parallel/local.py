@@ -26,8 +26,7 @@ class LocalBackend:
         return self.evaluator(batch, key)
 
     def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key) -> list[dict]:
-        mapped = getattr(self.evaluator, "map", None)  # a test's stand-in may have none
-        return mapped(chunks, key) if callable(mapped) else [self(c, key) for c in chunks]
+        return self.evaluator.map(chunks, key)
 
     def describe(self) -> dict:
         return {

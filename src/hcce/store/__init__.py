@@ -40,7 +40,7 @@ from .ecosystem import (
 )
 from .errors import StoreError
 from .metrics import Metrics
-from .rundir import RunDir, latest_build
+from .rundir import RunDir, latest_build, latest_env
 
 __all__ = [
     "ALIASES",
@@ -55,6 +55,7 @@ __all__ = [
     "champion_data",
     "champion_path",
     "latest_build",
+    "latest_env",
     "load_champion",
     "load_state",
     "log_rows",

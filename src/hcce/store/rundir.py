@@ -70,6 +70,17 @@ def latest_build(info: Mapping) -> dict | None:
     return backend.get("build") if isinstance(backend, dict) else None
 
 
+def latest_env(info: Mapping) -> str:
+    """The step outside the brain a run record's latest epochs ran on (``xla`` or
+    ``native``): its last resume's, else its start's. Records without one ran the XLA step:
+    it was the only one then."""
+    for entry in reversed(info.get("resumes") or []):
+        if isinstance(entry, dict) and entry.get("env"):
+            return entry["env"]
+    backend = info.get("backend")
+    return (backend.get("env") if isinstance(backend, dict) else None) or "xla"
+
+
 def _same_config(old: str, new: str) -> bool:
     """The same experiment: the same tables and values (comments and layout aside, so a
     run started from an experiment file resumes from its resolved text and back)."""
@@ -261,8 +272,12 @@ class RunDir:
             "format_version": FORMAT_VERSION,
             "status": "running",
             "finished": None,
-            # the build its epochs last ran on (resumes are not copied)
-            "backend": {**(src.info.get("backend") or {}), "build": src.build},
+            # the build and env step its epochs last ran on (resumes are not copied)
+            "backend": {
+                **(src.info.get("backend") or {}),
+                "build": src.build,
+                "env": latest_env(src.info),
+            },
             "resumes": [],
             "config_sha256": runinfo.config_identity(
                 src.config_text if config_text is None else config_text
