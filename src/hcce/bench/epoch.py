@@ -75,7 +75,7 @@ def group_share(exp, chunks: list[dict]) -> float:
 
 def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
     from hcce.brain.measures import MEASURES
-    from hcce.coevo.engine import batch_chunks
+    from hcce.coevo.engine import batch_chunks, evaluate_batch
     from hcce.experiments.evaluator import Evaluator
     from hcce.neural.native import load
 
@@ -96,11 +96,7 @@ def measure(run_dir: Path, chunks: int = 4, quick: bool = False) -> dict:
     merges = 1 if quick else max(e.merges() for e in evaluators.values())
     call = size * merges
     parts = batch_chunks(batch, call, 1 if quick else chunks)
-
-    def evaluated(evaluate, part) -> dict:
-        outs = evaluate.map(batch_chunks(part, size), key)
-        return {t: {m: np.concatenate([o[t][m] for o in outs]) for m in ms}
-                for t, ms in outs[0].items()}  # fmt: skip
+    evaluated = lambda evaluate, part: evaluate_batch(evaluate, part, key, size)  # noqa: E731
 
     for evaluate in evaluators.values():  # compile all first
         jax.block_until_ready(evaluated(evaluate, parts[0]))

@@ -324,9 +324,9 @@ def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experi
         if name == f"seed-{seed}":
             continue
         try:
-            ran = other.read_text(encoding="utf-8")
-            info = json.loads((other.parent / "run.json").read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            run = store.RunDir.open(other.parent)
+            ran, was = run.config_text, store.latest_env(run.info)
+        except store.StoreError:
             continue  # not a run this check can read: its own resume names what is wrong
         if _pipeline(ran) != _pipeline(exp.text):
             raise ExperimentError(
@@ -335,11 +335,11 @@ def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experi
                 "study in a new directory"
             )
         env = env or env_step_of(exp, resolve_backend(exp.evaluation.backend))
-        if store.latest_env(info) != env:
+        if was != env:
             raise ExperimentError(
                 f"{study_dir}: stage {stage.name!r} would run under the env step {env!r}, "
-                f"{name} ran under {store.latest_env(info)!r}; go on with the code it began "
-                "with, or start the study in a new directory"
+                f"{name} ran under {was!r}; go on with the code it began with, or start the "
+                "study in a new directory"
             )
 
 

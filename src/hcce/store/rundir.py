@@ -60,25 +60,27 @@ def _check_toml(text: str, where: str) -> None:
         raise StoreError(" ".join(f"{where}: malformed TOML: {e}".split())) from e
 
 
+def _latest(info: Mapping, key: str):
+    """``key`` as a run record's latest epochs ran with: its last resume's that records it,
+    else its start's (``backend``); None where neither does."""
+    for entry in reversed(info.get("resumes") or []):
+        if isinstance(entry, dict) and entry.get(key):
+            return entry[key]
+    backend = info.get("backend")
+    return backend.get(key) if isinstance(backend, dict) else None
+
+
 def latest_build(info: Mapping) -> dict | None:
     """The build class a run record's latest epochs ran on: its last resume's, else its
     start's; None where it records none (format version 1)."""
-    for entry in reversed(info.get("resumes") or []):
-        if isinstance(entry, dict) and entry.get("build"):
-            return entry["build"]
-    backend = info.get("backend")
-    return backend.get("build") if isinstance(backend, dict) else None
+    return _latest(info, "build")
 
 
 def latest_env(info: Mapping) -> str:
     """The step outside the brain a run record's latest epochs ran on (``xla`` or
     ``native``): its last resume's, else its start's. Records without one ran the XLA step:
     it was the only one then."""
-    for entry in reversed(info.get("resumes") or []):
-        if isinstance(entry, dict) and entry.get("env"):
-            return entry["env"]
-    backend = info.get("backend")
-    return (backend.get("env") if isinstance(backend, dict) else None) or "xla"
+    return _latest(info, "env") or "xla"
 
 
 def _same_config(old: str, new: str) -> bool:
