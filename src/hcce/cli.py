@@ -241,7 +241,10 @@ def bench(
     ),
     run: Path = typer.Option(None, "--run", help="epoch: the run whose next epoch to time"),
     chunks: int = typer.Option(
-        4, min=1, help="epoch: how many parts of it to time (4 chunks each; --quick: one chunk)"
+        4,
+        min=1,
+        help="epoch: how many parts of it to time (a part: the chunks one evaluation call"
+        " takes; --quick: one chunk)",
     ),
 ) -> None:
     """Run a benchmark and print throughput ratios measured side by side (default: the

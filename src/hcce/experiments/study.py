@@ -328,7 +328,7 @@ def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experi
             ran, was = run.config_text, store.latest_env(run.info)
         except store.StoreError:
             continue  # not a run this check can read: its own resume names what is wrong
-        if _pipeline(ran) != _pipeline(exp.text):
+        if not store.same_config(ran, exp.text, ignore=("description",)):
             raise ExperimentError(
                 f"{study_dir}: stage {stage.name!r} now resolves to another experiment than "
                 f"{name} ran ({other}); go on with the code it began with, or start the "
@@ -341,17 +341,6 @@ def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experi
                 f"{name} ran under {was!r}; go on with the code it began with, or start the "
                 "study in a new directory"
             )
-
-
-def _pipeline(text: str) -> dict | str:
-    """What an experiment's text says the pipeline is: its tables and values, comments,
-    layout and the top-level description aside (the text itself where it is malformed)."""
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return text
-    table.pop("description", None)
-    return table
 
 
 def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print) -> dict:

@@ -40,7 +40,7 @@ from .ecosystem import (
 )
 from .errors import StoreError
 from .metrics import Metrics
-from .rundir import RunDir, latest_build, latest_env
+from .rundir import RunDir, latest_build, latest_env, same_config
 
 __all__ = [
     "ALIASES",
@@ -61,6 +61,7 @@ __all__ = [
     "log_rows",
     "record_epoch",
     "resume_point",
+    "same_config",
     "save_champion",
     "save_coevo_champion",
     "save_state",

@@ -83,13 +83,18 @@ def latest_env(info: Mapping) -> str:
     return _latest(info, "env") or "xla"
 
 
-def _same_config(old: str, new: str) -> bool:
+def same_config(old: str, new: str, ignore: tuple[str, ...] = ()) -> bool:
     """The same experiment: the same tables and values (comments and layout aside, so a
-    run started from an experiment file resumes from its resolved text and back)."""
+    run started from an experiment file resumes from its resolved text and back), the
+    top-level keys in ``ignore`` aside; malformed text only equals itself."""
     try:
-        return tomllib.loads(old) == tomllib.loads(new)
+        tables = [tomllib.loads(text) for text in (old, new)]
     except tomllib.TOMLDecodeError:
         return old == new
+    for table in tables:
+        for key in ignore:
+            table.pop(key, None)
+    return tables[0] == tables[1]
 
 
 def _is_run(path: Path) -> bool:
@@ -213,7 +218,7 @@ class RunDir:
                 old_config = (path / CONFIG).read_text(encoding="utf-8")
             except OSError as e:
                 raise fail(path / CONFIG, f"cannot read config ({e.strerror or e})") from e
-            if not _same_config(old_config, config_text) or info.get("seed") != int(seed):
+            if not same_config(old_config, config_text) or info.get("seed") != int(seed):
                 raise fail(
                     path,
                     "holds an unfinished run with a different config or seed; "
