@@ -224,8 +224,8 @@ struct Kernel {
   // The presynaptic values of one vector slot. Where the build targets AVX-512 (newer cores)
   // the hardware gather: measured 7% faster on the kernel than scalar loads on an AVX-512 Xeon
   // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere scalar loads: on Zen 1 the gather
-  // instruction was slower (2026-12-13, 0609ff0), and a vector of indices costs an extract per
-  // lane. Same values either way.
+  // instruction was slower (2026-12-13, 0609ff0), on Zen 3 too (0.89x, 2026-12-24), and a
+  // vector of indices costs an extract per lane. Same values either way.
   static inline vf gather(const float* base, const int16_t* idx) {
 #if defined(__AVX512F__)
     if constexpr (V == 8) {

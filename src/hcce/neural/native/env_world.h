@@ -128,28 +128,46 @@ void observe(const World& w, const Sizes& z, const float* ef, const int32_t* ei,
   const bool lamp_on = ei[kIk] < z.cue_steps;
   const bool in_reward = ei[kIphase] == kReward;
   const SinCos h = sincos_f(ef[kEheading]);
-  float read[kObs];
+  // The rays side by side: every array below holds one value a sensor, and each loop over
+  // the sensors has no branch, so the compiler computes the eight rays in one vector. Each
+  // ray still meets the walls in their order with the same operations, so the same bits as
+  // one ray at a time (the division, square root and selects are IEEE per lane); a native
+  // closed-loop step spent ~7% of its time in the scalar ray cast.
+  float ux[kSensors], uy[kSensors], ox[kSensors], oy[kSensors], best[kSensors], read[kObs];
   for (int i = 0; i < kSensors; ++i) {
-    const float ux = h.c * w.sensor_cos[i] - h.s * w.sensor_sin[i];
-    const float uy = h.s * w.sensor_cos[i] + h.c * w.sensor_sin[i];
-    const float ox = ef[kEx] + w.radius * ux, oy = ef[kEy] + w.radius * uy;
-    float best = INFINITY;  // hcce.world.sensors.ray_distances
-    for (int s = 0; s < w.n_walls; ++s) {
-      const float ax = w.walls[s][0], ay = w.walls[s][1];
-      const float ex = w.walls[s][2], ey = w.walls[s][3];
-      const float wx = ax - ox, wy = ay - oy;
-      const float denom = ux * ey - uy * ex;
+    ux[i] = h.c * w.sensor_cos[i] - h.s * w.sensor_sin[i];
+    uy[i] = h.s * w.sensor_cos[i] + h.c * w.sensor_sin[i];
+    ox[i] = ef[kEx] + w.radius * ux[i];
+    oy[i] = ef[kEy] + w.radius * uy[i];
+    best[i] = INFINITY;  // hcce.world.sensors.ray_distances
+  }
+  for (int s = 0; s < w.n_walls; ++s) {
+    const float ax = w.walls[s][0], ay = w.walls[s][1];
+    const float ex = w.walls[s][2], ey = w.walls[s][3];
+    for (int i = 0; i < kSensors; ++i) {
+      const float wx = ax - ox[i], wy = ay - oy[i];
+      const float denom = ux[i] * ey - uy[i] * ex;
       const bool parallel = std::fabs(denom) < 1e-12f;
       const float inv = 1.0f / (parallel ? 1.0f : denom);
       const float t = (wx * ey - wy * ex) * inv;
-      const float u = (wx * uy - wy * ux) * inv;
-      if (!parallel && t >= -1e-6f && u >= 0.0f && u <= 1.0f) best = min_f(best, max_f(t, 0.0f));
+      const float u = (wx * uy[i] - wy * ux[i]) * inv;
+      const bool hit = !parallel && t >= -1e-6f && u >= 0.0f && u <= 1.0f;
+      best[i] = hit ? min_f(best[i], max_f(t, 0.0f)) : best[i];
     }
-    read[i] = clip(1.0f - best / w.distance_range, 0.0f, 1.0f);
-    read[8 + i] = lamp_on ? light_law(w, ox, oy, ux, uy, w.lamps[cue]) : 0.0f;
-    const int32_t side = ei[kIchoice] > 0 ? ei[kIchoice] : 0;
-    read[16 + i] = in_reward ? light_law(w, ox, oy, ux, uy, w.sources[side]) : 0.0f;
   }
+  for (int i = 0; i < kSensors; ++i) read[i] = clip(1.0f - best[i] / w.distance_range, 0.0f, 1.0f);
+  const int32_t side = ei[kIchoice] > 0 ? ei[kIchoice] : 0;
+  const float* lamp = w.lamps[cue];  // the branch outside the loops: each loop a vector
+  if (lamp_on)
+    for (int i = 0; i < kSensors; ++i) read[8 + i] = light_law(w, ox[i], oy[i], ux[i], uy[i], lamp);
+  else
+    for (int i = 0; i < kSensors; ++i) read[8 + i] = 0.0f;
+  const float* source = w.sources[side];
+  if (in_reward)
+    for (int i = 0; i < kSensors; ++i)
+      read[16 + i] = light_law(w, ox[i], oy[i], ux[i], uy[i], source);
+  else
+    for (int i = 0; i < kSensors; ++i) read[16 + i] = 0.0f;
   const bool parked = ei[kIphase] == kParked || ei[kIdone] != 0;
   for (int i = 0; i < kObs; ++i) obs[i] = parked ? 0.0f : clip(read[i] + noise[i], 0.0f, 1.0f);
 }
@@ -160,16 +178,19 @@ void read_out(const Sizes& z, const float* readout, const float* acts, float les
   const float keep = 1.0f - lesioned;
   const float v_max = readout[0];
   const float* weights = readout + 1;  // [2, motor_n]
-  for (int j = 0; j < 2; ++j) {
-    float total = 0.0f;
-    for (int64_t i = 0; i < z.motor_n; ++i) {
-      const float a = acts[z.motor_off + i] * keep;
-      const float x = z.readout_push_pull ? v_max * a : 2.0f * a;
+  // Both wheels' sums in one loop, each in neuron order: two independent chains of adds
+  // instead of one after the other (the same sums, so the same bits).
+  float total[2] = {0.0f, 0.0f};
+  for (int64_t i = 0; i < z.motor_n; ++i) {
+    const float a = acts[z.motor_off + i] * keep;
+    const float x = z.readout_push_pull ? v_max * a : 2.0f * a;
+    for (int j = 0; j < 2; ++j) {
       const float p = x * weights[j * z.motor_n + i];
-      total = i == 0 ? p : total + p;
+      total[j] = i == 0 ? p : total[j] + p;
     }
-    wheels[j] = z.readout_push_pull ? total : v_max * (total - 1.0f);
   }
+  for (int j = 0; j < 2; ++j)
+    wheels[j] = z.readout_push_pull ? total[j] : v_max * (total[j] - 1.0f);
 }
 
 // What the measures read of one step (hcce.world.env.step_noisy's info).
