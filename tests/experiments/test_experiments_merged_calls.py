@@ -1,6 +1,7 @@
 """Several chunks in one call of the native closed loop (env = "native"): the engine's table
 equals the one of a call per chunk bit for bit (the tail shorter than a full call, the last
-chunk padded); under the XLA step and with the JAX brain one chunk a call."""
+chunk padded), every call dispatched before the first result is read; under the XLA step and
+with the JAX brain one chunk a call, each chunk's table that of its own call."""
 
 from __future__ import annotations
 
@@ -27,14 +28,20 @@ def _batch(exp, k: int) -> dict[str, np.ndarray]:
 
 
 class _spied:
-    """The evaluator, its calls' sizes recorded (its map calls itself through here)."""
+    """The evaluator, its calls' sizes recorded (its map calls itself through here), and
+    when each call's result was read."""
 
     def __init__(self, evaluator: Evaluator, calls: list) -> None:
-        self.evaluator, self.calls = evaluator, calls
+        self.evaluator, self.calls, self.events = evaluator, calls, []
 
-    def __call__(self, batch, key):
+    def _dispatch(self, batch, key):
         self.calls.append(len(next(iter(batch.values()))))
-        return self.evaluator(batch, key)
+        self.events.append("dispatch")
+        return self.evaluator._dispatch(batch, key)
+
+    def _collect(self, reduced, k):
+        self.events.append("collect")
+        return self.evaluator._collect(reduced, k)
 
     def map(self, chunks, key):
         return Evaluator.map(self, chunks, key)
@@ -62,8 +69,12 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
         calls.append(len(next(iter(chunk.values()))))
         return evaluator(chunk, k)
 
-    merged = coevo.evaluate_batch(_spied(evaluator, calls), batch, key, CHUNK)
+    spied = _spied(evaluator, calls)
+    merged = coevo.evaluate_batch(spied, batch, key, CHUNK)
     assert calls == [CHUNK * NATIVE_MERGES, CHUNK * 2]  # the engine did merge them
+    # every call dispatched before the first result is read (the next call's preparation
+    # overlaps the running one)
+    assert spied.events == ["dispatch", "dispatch", "collect", "collect"]
     calls.clear()
     apart = coevo.evaluate_batch(one_chunk_a_call, batch, key, CHUNK)
     assert calls == [CHUNK] * (NATIVE_MERGES + 2)
@@ -88,15 +99,20 @@ def test_elsewhere_one_chunk_a_call(brain: str, env: str) -> None:
     batch = _batch(exp, 2 * CHUNK)
     chunks = batch_chunks(batch, CHUNK)
     seen = []
-    real = Evaluator.__call__
+    real = Evaluator._dispatch
 
     def spy(self, chunk, key):
         seen.append(len(next(iter(chunk.values()))))
         return real(self, chunk, key)
 
     try:
-        Evaluator.__call__ = spy
-        evaluator.map(chunks, jax.random.key(0))
+        Evaluator._dispatch = spy
+        mapped = evaluator.map(chunks, jax.random.key(0))
     finally:
-        Evaluator.__call__ = real
+        Evaluator._dispatch = real
     assert seen == [CHUNK, CHUNK]
+    for chunk, got in zip(chunks, mapped, strict=True):  # each the table of its own call
+        want = evaluator(chunk, jax.random.key(0))
+        for task, ms in want.items():
+            for m, v in ms.items():
+                assert np.array_equal(got[task][m], v, equal_nan=True), (task, m)

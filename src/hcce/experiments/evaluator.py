@@ -151,6 +151,14 @@ def plan_lifetimes(
     return params, keys, jnp.asarray(np.repeat(schedules, k, 0)), jnp.asarray(mask)
 
 
+def _lifetime_means(per_lifetime: dict) -> dict:
+    """Scalar measures only (``[lifetimes, K]``), averaged over the lifetimes of each task."""
+    return {
+        t: {m: v.mean(0).astype(np.float64) for m, v in ms.items() if v.ndim == 2}
+        for t, ms in per_lifetime.items()
+    }
+
+
 # Chunks a native closed-loop call takes at once (Evaluator.merges): 256 assemblies of the
 # shipped stage 2, the size measured; a run's last call takes what is left (up to 4 shapes).
 NATIVE_MERGES = 4
@@ -179,25 +187,26 @@ class Evaluator:
         object.__setattr__(self, "_config", config)
 
     def __call__(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
-        per_lifetime = self.run(batch, key)
-        # Scalar measures only ([lifetimes, K]), averaged over the lifetimes of each task.
-        return {
-            t: {m: v.mean(0).astype(np.float64) for m, v in ms.items() if v.ndim == 2}
-            for t, ms in per_lifetime.items()
-        }
+        return _lifetime_means(self.run(batch, key))
 
     def map(self, chunks: Sequence[Mapping[str, np.ndarray]], key: jax.Array) -> list[dict]:
         """``[self(chunk, key) for chunk in chunks]``, runs of up to :meth:`merges`
-        consecutive chunks evaluated in one call (the engine's ``evaluate.map``)."""
+        consecutive chunks evaluated in one call (the engine's ``evaluate.map``).
+
+        Every call is dispatched before the first result is read: JAX runs a call while
+        Python prepares the next one (decoding, packing), where the next call would
+        otherwise wait for it with a core idle. The same calls on the same inputs in the same
+        order, so the same numbers."""
         merges = self.merges()
-        out = []
+        pending = []
         for at in range(0, len(chunks), merges):
             group = chunks[at : at + merges]
-            if len(group) == 1:
-                out.append(self(group[0], key))
-                continue
             sizes = [len(next(iter(c.values()))) for c in group]
-            merged = self({n: np.concatenate([c[n] for c in group]) for n in group[0]}, key)
+            batch = {n: np.concatenate([c[n] for c in group]) for n in group[0]}
+            pending.append((sizes, self._dispatch(batch, key)))
+        out = []
+        for sizes, running in pending:
+            merged = _lifetime_means(self._collect(*running))
             edges = np.cumsum([0, *sizes])
             out += [
                 {t: {m: v[a:b] for m, v in ms.items()} for t, ms in merged.items()}
@@ -244,14 +253,22 @@ class Evaluator:
 
     def run(self, batch: Mapping[str, np.ndarray], key: jax.Array) -> dict:
         """Per task and measure, ``[lifetimes, K]`` arrays (and per-trial ``[L, K, T]``)."""
-        tasks = list(self.experiment.tasks)
+        return self._collect(*self._dispatch(batch, key))
+
+    def _dispatch(self, batch: Mapping[str, np.ndarray], key: jax.Array):
+        """The rollout of ``batch`` started (JAX dispatches it without waiting) and its K."""
         k = next(iter(batch.values())).shape[0]
         reduced, _ = run_lifetimes(*self._arguments(batch, key), self._config, self._reducer)
+        return reduced, k
+
+    def _collect(self, reduced: dict, k: int) -> dict:
+        """:meth:`run`'s result from a dispatched rollout (waits for it)."""
+        tasks = list(self.experiment.tasks)
         out = {}
         for i, task in enumerate(tasks):
             rows = slice(i * self.lifetimes * k, (i + 1) * self.lifetimes * k)
             out[task] = {
-                m: np.asarray(v[rows]).reshape(self.lifetimes, k, *v.shape[1:])
+                m: np.asarray(v)[rows].reshape(self.lifetimes, k, *v.shape[1:])
                 for m, v in reduced.items()
                 if np.ndim(v) >= 1
             }
