@@ -1,7 +1,8 @@
 """Several chunks in one call of the native closed loop (env = "native"): the engine's table
 equals the one of a call per chunk bit for bit (the tail shorter than a full call, the last
-chunk padded), every call dispatched before the first result is read; under the XLA step and
-with the JAX brain one chunk a call, each chunk's table that of its own call."""
+chunk padded), every call dispatched before the first is read (on an accelerator each read
+before the next); under the XLA step and with the JAX brain one chunk a call, each chunk's
+table that of its own call."""
 
 from __future__ import annotations
 
@@ -49,6 +50,11 @@ class _spied:
     def merges(self) -> int:
         return self.evaluator.merges()
 
+    def calls_in_flight(self) -> int:
+        return self.in_flight or self.evaluator.calls_in_flight()
+
+    in_flight = None  # a test's override (an accelerator's 1)
+
 
 def _with_env(env: str):
     base = experiment_from_text(STAGE_1, "s1")
@@ -72,9 +78,13 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
     spied = _spied(evaluator, calls)
     merged = coevo.evaluate_batch(spied, batch, key, CHUNK)
     assert calls == [CHUNK * NATIVE_MERGES, CHUNK * 2]  # the engine did merge them
-    # every call dispatched before the first result is read (the next call's preparation
-    # overlaps the running one)
+    # every call dispatched before the first is read (the next one's preparation overlaps
+    # the running one)
     assert spied.events == ["dispatch", "dispatch", "collect", "collect"]
+    one_at_a_time = _spied(evaluator, [])
+    one_at_a_time.in_flight = 1  # as on an accelerator: each call read before the next
+    serial = coevo.evaluate_batch(one_at_a_time, batch, key, CHUNK)
+    assert one_at_a_time.events == ["dispatch", "collect", "dispatch", "collect"]
     calls.clear()
     apart = coevo.evaluate_batch(one_chunk_a_call, batch, key, CHUNK)
     assert calls == [CHUNK] * (NATIVE_MERGES + 2)
@@ -86,6 +96,7 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
             assert merged[task][m].shape == v.shape == (len(batch["A"]),)
             assert np.array_equal(merged[task][m], v, equal_nan=True), (task, m)
             assert np.array_equal(through[task][m], v, equal_nan=True), (task, m)
+            assert np.array_equal(serial[task][m], v, equal_nan=True), (task, m)
     assert any(np.ptp(v) > 0 for v in apart["ss"].values())  # the assemblies do differ
 
 

@@ -17,6 +17,7 @@ wrong) on the whole task by luck, and selection cannot see whether it can switch
 
 from __future__ import annotations
 
+import collections
 import functools
 import hashlib
 import itertools
@@ -193,26 +194,41 @@ class Evaluator:
         """``[self(chunk, key) for chunk in chunks]``, runs of up to :meth:`merges`
         consecutive chunks evaluated in one call (the engine's ``evaluate.map``).
 
-        Every call is dispatched before the first result is read: JAX runs a call while
-        Python prepares the next one (decoding, packing), where the next call would
-        otherwise wait for it with a core idle. The same calls on the same inputs in the same
-        order, so the same numbers."""
-        merges = self.merges()
-        pending = []
+        On a CPU every call is dispatched before the first is read (JAX runs them in order,
+        asynchronously): Python prepares call n + 1 (decoding, packing) while call n runs,
+        and a device that finishes its share of a call first goes on with its share of the
+        next, where each would otherwise wait with a core idle. An accelerator's call is
+        sized to half its memory (:meth:`chunk_size`), so there each call is read before the
+        next is dispatched. The same calls on the same inputs in the same order, so the
+        same numbers."""
+        merges, ahead = self.merges(), self.calls_in_flight()
+        out, running = [], collections.deque()
+
+        def read_oldest() -> None:
+            sizes, dispatched = running.popleft()
+            merged = _lifetime_means(self._collect(*dispatched))
+            edges = np.cumsum([0, *sizes])
+            out.extend(
+                {t: {m: v[a:b] for m, v in ms.items()} for t, ms in merged.items()}
+                for a, b in itertools.pairwise(edges)
+            )
+
         for at in range(0, len(chunks), merges):
             group = chunks[at : at + merges]
             sizes = [len(next(iter(c.values()))) for c in group]
             batch = {n: np.concatenate([c[n] for c in group]) for n in group[0]}
-            pending.append((sizes, self._dispatch(batch, key)))
-        out = []
-        for sizes, running in pending:
-            merged = _lifetime_means(self._collect(*running))
-            edges = np.cumsum([0, *sizes])
-            out += [
-                {t: {m: v[a:b] for m, v in ms.items()} for t, ms in merged.items()}
-                for a, b in itertools.pairwise(edges)
-            ]
+            running.append((sizes, self._dispatch(batch, key)))
+            if ahead is not None and len(running) >= ahead:
+                read_oldest()
+        while running:
+            read_oldest()
         return out
+
+    def calls_in_flight(self) -> int | None:
+        """Evaluation calls :meth:`map` keeps dispatched at once: on a CPU all of them
+        (None; one call ahead only measured no gain: the devices' shares of a call differ in
+        length, docs/performance.md), on an accelerator 1 (a call fills half its memory)."""
+        return None if jax.local_devices()[0].platform == "cpu" else 1
 
     def merges(self) -> int:
         """Chunks one evaluation call takes at once. Under the native env step a call is one
