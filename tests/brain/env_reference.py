@@ -14,11 +14,23 @@ from fractions import Fraction
 
 import numpy as np
 
+# The protocol's numbers, which env_world.h restates.
+from hcce.world.protocol import (
+    BOTH,
+    DELAY,
+    LEFT,
+    NO_CHOICE,
+    OS,
+    PARKED,
+    RESPONSE,
+    REWARD,
+    RIGHT,
+    SAMPLE,
+    SS,
+)
+
 F32 = np.float32
 ZERO, ONE, INF = F32(0.0), F32(1.0), F32(np.inf)
-SAMPLE, DELAY, RESPONSE, REWARD, PARKED = 0, 1, 2, 3, 4
-LEFT, RIGHT, BOTH, NO_CHOICE = 0, 1, 2, -1
-SS, OS = 0, 1
 PI = F32(np.pi)
 
 
@@ -318,13 +330,25 @@ TRACE = ("x", "y", "heading", "bump", "reward", "phase", "cue_side", "correct_si
 TRACE += ("pair", "k", "progress")
 
 
-def robot_step(world, sizes, readout, acts, lesioned, schedule, noise, ef, ei, af, ai):
+@dataclass(frozen=True)
+class Constants:
+    """A call's attributes (``hcce.brain.native_env.EnvConstants``), parsed once."""
+
+    w: World
+    z: dict
+    readout: np.ndarray
+
+    @classmethod
+    def parse(cls, world, sizes, readout) -> Constants:
+        z = dict(zip(SIZE_NAMES, (int(v) for v in sizes), strict=True))
+        return cls(World.parse(world), z, np.asarray(readout, F32))
+
+
+def robot_step(k: Constants, acts, lesioned, schedule, noise, ef, ei, af, ai):
     """One robot's step after its brain's (``env_world.h``'s ``robot_step``): ``ef``, ``ei``,
     ``af``, ``ai`` updated in place; returns the next observation and the step's record."""
-    w = World.parse(world)
-    z = dict(zip(SIZE_NAMES, (int(v) for v in sizes), strict=True))
-    readout = np.asarray(readout, F32)
-    wheels = read_out(z, readout, acts, F32(lesioned))
+    w, z = k.w, k.z
+    wheels = read_out(z, k.readout, acts, F32(lesioned))
     info = world_step(w, z, schedule, wheels, ef, ei)
     measure(z, w.arm_reach, info, acts, af, ai)
     obs = observe(w, z, ef, ei, noise)

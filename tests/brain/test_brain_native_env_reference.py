@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 from brain_cases import SPEC, WORLD
-from env_reference import F32, robot_step
+from env_reference import F32, Constants, robot_step
 
 from hcce.brain import native_env
 from hcce.brain.measures import MeasureConfig, init_accumulator
@@ -42,13 +42,12 @@ def _oracle(consts, acts, lesion, schedule, noise, packed):
     """The reference's step of every robot; inputs and outputs as numpy arrays."""
     env_f, env_i, acc_f, acc_i = (np.array(x) for x in packed)
     per_group = acts.shape[0] // noise.shape[0]
-    motor = int(consts.sizes[8])
+    parsed = Constants.parse(consts.world, consts.sizes, consts.readout)
+    motor = parsed.z["motor_agent"]
     obs, record = [], []
     for b in range(acts.shape[0]):
         o, r = robot_step(
-            consts.world,
-            consts.sizes,
-            consts.readout,
+            parsed,
             acts[b],
             lesion[b, motor],
             schedule[b],
