@@ -57,14 +57,17 @@ def compare(run_dir: Path, epochs: list[int]) -> None:
         asked = coevo.ask(engine, state, functools.partial(distinct_networks, exp0.model))
         out = {}
         for env, evaluate in evaluators.items():
-            t = time.perf_counter()
+            started = time.perf_counter()
             measures = coevo.evaluate_batch(evaluate, asked.batch, asked.key, asked.chunk_size)
             new, log = coevo.tell(engine, state, asked, measures)
-            full = {t_: {m: np.asarray(v)[asked.expand] for m, v in ms.items()}
-                    for t_, ms in measures.items()}  # fmt: skip
+            # the table per assembly, as tell expands it, for every assembly's score
+            full = {
+                task: {m: np.asarray(v)[asked.expand] for m, v in ms.items()}
+                for task, ms in measures.items()
+            }
             score = top_scores(h, full, asked.assemblies.n_unique)[0]
-            out[env] = dict(measures=measures, state=new, log=log, score=score,
-                            seconds=round(time.perf_counter() - t))  # fmt: skip
+            seconds = round(time.perf_counter() - started)
+            out[env] = dict(measures=measures, state=new, log=log, score=score, seconds=seconds)
         x, n = out["xla"], out["native"]
         same_rows = np.ones(asked.size, bool)
         gap = 0.0

@@ -225,10 +225,11 @@ class Evaluator:
         return out
 
     def calls_in_flight(self) -> int | None:
-        """Evaluation calls :meth:`map` keeps dispatched at once: on a CPU all of them
-        (None; one call ahead only measured no gain: the devices' shares of a call differ in
-        length, docs/performance.md), on an accelerator 1 (a call fills half its memory)."""
-        return None if jax.local_devices()[0].platform == "cpu" else 1
+        """Evaluation calls :meth:`map` keeps dispatched at once: all of them (None) where a
+        call is not sized to the device's memory, as on a CPU (one call ahead only measured
+        no gain there: the devices' shares of a call differ in length, docs/performance.md);
+        1 where :meth:`chunk_size` fills half of it (an accelerator's memory budget)."""
+        return None if device_memory_budget() is None else 1
 
     def merges(self) -> int:
         """Chunks one evaluation call takes at once. Under the native env step a call is one
