@@ -50,6 +50,8 @@ def test_bench_quick_json() -> None:
     xla_env = [r["steps_per_s"] for r in fastest if r["env"] == "xla"]
     assert out["assembly_steps_per_s"] == max(xla_env)
     native_env = [r["steps_per_s"] for r in fastest if r["env"] == "native"]
+    # the shipped stage 2 names the native env step: it runs it where the kernel is the brain
+    assert out["shipped_stage2_env"] == ("native" if out["path"] == "native" else "xla")
     if out["path"] != "native":
         assert not native_env and out["native_env_ratio"] is None
         return

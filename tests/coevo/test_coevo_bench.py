@@ -1,4 +1,4 @@
-"""The engine's benchmarks at a tiny size, and the paper-scale bookkeeping budget (issue 4)."""
+"""The engine's benchmarks at a tiny size, and the paper-scale bookkeeping budget."""
 
 from __future__ import annotations
 

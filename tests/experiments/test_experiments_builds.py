@@ -46,8 +46,10 @@ def test_resume_on_another_build_is_refused_unless_allowed(tmp_path: Path) -> No
     assert recorded == builds.build_class(recorded["brain"])  # this process, this build
     assert recorded["xla_isa"] == xla_isa() and recorded["jax"]
 
-    def other_machine(info):  # as if the first epoch had run on an AVX-512 build
-        info["backend"]["build"]["xla_isa"] = "AVX512"
+    other = "AVX2" if xla_isa() == "AVX512" else "AVX512"  # not this host's, whichever it is
+
+    def other_machine(info):  # as if the first epoch had run on another machine's build
+        info["backend"]["build"]["xla_isa"] = other
         info["backend"]["build"]["cpu"] = "some other CPU"
 
     _edit_run_json(out, other_machine)
@@ -55,7 +57,7 @@ def test_resume_on_another_build_is_refused_unless_allowed(tmp_path: Path) -> No
     assert refused.exit_code == 2
     line = refused.stderr.strip()
     assert "\n" not in line and "Traceback" not in line
-    assert f"xla_isa: AVX512 -> {xla_isa()}" in line and "--allow-other-build" in line
+    assert f"xla_isa: {other} -> {xla_isa()}" in line and "--allow-other-build" in line
     assert "cpu" not in line  # the CPU model is recorded, not compared
     assert not store.RunDir.open(out).info["resumes"]  # nothing written
     allowed = CliRunner().invoke(app, ["resume", str(out), "--allow-other-build"])
@@ -64,7 +66,7 @@ def test_resume_on_another_build_is_refused_unless_allowed(tmp_path: Path) -> No
     assert done.status == "finished"
     (entry,) = done.info["resumes"]
     assert entry["build"] == recorded and entry["build_changed"] == [
-        f"xla_isa: AVX512 -> {xla_isa()}"
+        f"xla_isa: {other} -> {xla_isa()}"
     ]
     assert done.build == recorded
     champion = json.loads((out / "champion.json").read_text())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from pathlib import Path
@@ -20,6 +21,7 @@ from hcce.experiments.runner import resolve_experiment
 from hcce.experiments.spec import ExperimentError, experiment_from_text
 
 BEFORE = json.loads((Path(__file__).parent / "builtin_resolved.json").read_text())
+NATIVE_ENV = ("redesign-pm-t12", "redesign-pm-t12-m1-free")  # and no other builtin
 SAME = ("name", "description", "epochs", "seed", "model", "world", "tasks", "measures")
 
 
@@ -32,8 +34,11 @@ def test_every_builtin_resolves_to_the_experiment_it_was(name: str) -> None:
     # The files before they became bases and overlays, as parsed then, against now.
     before = experiment_from_text(compose.dumps(BEFORE[name]), f"{name} (before)")
     now = resolve_experiment(name)
-    assert _semantic(now) == _semantic(before)
     data = compose.resolve(name).data
+    if name in NATIVE_ENV:  # the one change since: the shipped stage 2's native env step
+        assert now.evaluation.env == data["evaluation"].pop("env") == "native"
+        now = dataclasses.replace(now, evaluation=before.evaluation)
+    assert _semantic(now) == _semantic(before)
     if name.startswith("demo-") and name != "demo-motor":
         # the one difference in the tables: the default lifetimes = 1, now said explicitly
         assert data["evaluation"].pop("lifetimes") == 1

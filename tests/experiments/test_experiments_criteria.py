@@ -1,4 +1,4 @@
-"""``hcce criteria`` (issue 7): the statistics against hand-computed cases and against simulated
+"""``hcce criteria``: the statistics against hand-computed cases and against simulated
 agents whose answers are known (win-stay only succeeds in (1 - 0.5^f)^2 of lifetimes from
 trial f on, docs/model.md §7; win-stay lose-shift always, and re-adapts one trial after a reversal),
 the wiring of :func:`criteria` with those agents in place of the brain, then the real command

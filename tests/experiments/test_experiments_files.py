@@ -69,12 +69,15 @@ def test_redesign_pm_is_redesign_without_pfc_to_m1() -> None:
 
 
 def test_redesign_pm_t12_is_redesign_pm_with_twelve_trials() -> None:
-    # Ours (docs/reproduction.md): only the lifetime's length differs, so that a learner's E_tr
+    # Ours (docs/reproduction.md): the lifetime's length differs, so that a learner's E_tr
     # can approach 1 while a coin flip at birth stays at 0.5.
     pm, t12 = resolve_experiment("redesign-pm"), resolve_experiment("redesign-pm-t12")
     assert (pm.world.trials, t12.world.trials) == (6, 12)
     assert dataclasses.replace(pm.world, trials=12) == t12.world
-    assert (t12.model, t12.species, t12.evaluation) == (pm.model, pm.species, pm.evaluation)
+    assert (t12.model, t12.species) == (pm.model, pm.species)
+    # and the step outside the brain: the shipped stage 2 runs the native one (docs/experiments.md)
+    assert (pm.evaluation.env, t12.evaluation.env) == ("xla", "native")
+    assert dataclasses.replace(pm.evaluation, env="native") == t12.evaluation
     assert (t12.epochs, t12.seed, t12.measures) == (pm.epochs, pm.seed, pm.measures)
     # A task is a strategy per pair (two pairs a trial): the same strategy, twice the pairs.
     assert {t: s[:12] for t, s in t12.tasks.items()} == pm.tasks

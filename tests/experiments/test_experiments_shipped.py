@@ -26,7 +26,7 @@ def test_motor_champion_reaches_an_arm_in_every_pair() -> None:
 def test_wm_ss_champion_answers_every_pair_from_memory() -> None:
     champ = rp.load("wm-ss")
     same = rp.replay(champ, "ss", lifetimes=3, seed=12, trace=False)
-    assert same.trial_correct.all()  # issue 7, stage 1: >= 95% of pairs (here all)
+    assert same.trial_correct.all()  # the stage-1 criterion: >= 95% of pairs (here all)
     assert np.all(same.measures["E_wm"] > 0.5)  # random assemblies: ~0.0004
     other = rp.replay(champ, "os", lifetimes=3, seed=12, trace=False)
     assert not other.trial_correct.any()  # under OS rewards it keeps its inborn answer
@@ -35,14 +35,14 @@ def test_wm_ss_champion_answers_every_pair_from_memory() -> None:
 def test_wm_os_champion_answers_every_pair_from_memory() -> None:
     champ = rp.load("wm-os")
     opposite = rp.replay(champ, "os", lifetimes=3, seed=13, trace=False)
-    assert opposite.trial_correct.all()  # issue 7, stage 1: >= 95% of pairs (here all)
+    assert opposite.trial_correct.all()  # the stage-1 criterion: >= 95% of pairs (here all)
     assert np.all(opposite.measures["E_wm"] > 0.5)
     other = rp.replay(champ, "ss", lifetimes=3, seed=13, trace=False)
     assert not other.trial_correct.any()  # under SS rewards it keeps its inborn answer
 
 
 def test_redesign_champion_learns_both_strategies_from_reward() -> None:
-    # Issue 7, stage 2: one structure, the reward decides; from the third trial on correct in
+    # The stage-2 criterion: one structure, the reward decides; from the third trial on correct in
     # >= 90% of 50 lifetimes (docs/reproduction.md: OS 94%, SS 100% at the paper's T = 6).
     champ = rp.with_trials(rp.load("redesign"), 6)
     from_third = {}

@@ -4,6 +4,8 @@ uninterrupted study, rates with Wilson intervals (hand-computed), the CLI report
 from __future__ import annotations
 
 import json
+import shutil
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +149,46 @@ def test_a_study_never_goes_on_under_another_env_step(tmp_path, monkeypatch) -> 
     with pytest.raises(ExperimentError, match=r"env step: native -> xla.*code the study began"):
         st.run_study(longer, tmp_path / "k", seeds=[5], say=lambda _: None)
     assert store.RunDir.open(tmp_path / "k" / "seed-5" / "q1").status != "finished"
+
+
+def test_a_study_goes_on_under_the_env_step_it_began_with(tmp_path, monkeypatch) -> None:
+    # A shipped file that comes to name the native env step: a study begun under the XLA step
+    # resumes its begun seeds and starts its new ones on the text its seeds began with, and
+    # says so; a stage that sets the env step itself is refused instead.
+    from hcce.experiments import evaluator
+
+    # the study sees the step the text names, as under a native brain (the runs are JAX)
+    monkeypatch.setattr(evaluator, "env_step_of", lambda exp, brain: exp.evaluation.env)
+    _pass_from_epoch(monkeypatch, 99, [])
+    study = _study(tmp_path, seeds=(3, 4, 5), epochs=4)
+    st.run_study(study, tmp_path / "s", seeds=[3], say=lambda _: None)
+
+    def killed(line: str) -> None:
+        if "epoch 2: check" in line:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        st.run_study(study, tmp_path / "s", seeds=[4], say=killed)
+    q1 = tmp_path / "q1.toml"
+    text = q1.read_text()
+    assert text.count('backend = "jax"') == 1
+    q1.write_text(text.replace('backend = "jax"', 'backend = "jax"\nenv = "native"'))
+    for seed in (4, 5):  # a resume, then a new seed
+        lines: list[str] = []
+        st.run_study(study, tmp_path / "s", seeds=[seed], say=lines.append)
+        said = f"seed {seed} q1: goes on under the env step 'xla' the study began with (seed-"
+        assert any(ln.startswith(said) and "now names 'native'" in ln for ln in lines), lines
+        run = store.RunDir.open(tmp_path / "s" / f"seed-{seed}" / "q1")
+        assert run.status == "finished" and store.latest_env(run.info) == "xla"
+        assert "env" not in tomllib.loads(run.config_text)["evaluation"]
+    stage_set = 'set = ["evaluation.env=\\"native\\""]\n[[stage]]\nname = "q2"'
+    explicit = study.text.replace('[[stage]]\nname = "q2"', stage_set)
+    sets = st.study_from_text(explicit, str(write(tmp_path, "explicit", explicit)))
+    assert sets.stages[0].sets == ('evaluation.env="native"',)
+    shutil.copytree(tmp_path / "s" / "seed-3", tmp_path / "t" / "seed-3")
+    with pytest.raises(ExperimentError, match="stage 'q1' now resolves to another experiment"):
+        st.run_study(sets, tmp_path / "t", seeds=[4], say=lambda _: None)
+    assert not (tmp_path / "t" / "seed-4" / "q1").exists()
 
 
 def test_check_and_test_streams_are_disjoint() -> None:

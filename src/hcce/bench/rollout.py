@@ -162,6 +162,14 @@ def shipped_stage2_projection(rate: float, epochs: int = 70) -> dict:
     }
 
 
+def shipped_stage2_env(brain: str) -> str:
+    """The env step the shipped stage 2 resolves to under ``brain`` (its file names one)."""
+    from hcce.experiments.evaluator import env_step_of
+    from hcce.experiments.runner import resolve_experiment
+
+    return env_step_of(resolve_experiment(SHIPPED_STAGE_2), brain)
+
+
 def epoch_projection(rate: float, quick: bool) -> dict[str, float]:
     """A paper-scale ``redesign`` epoch, from its budget and the measured rollout rate: the
     paper's protocol (one lifetime per task), and the shipped config's (``lifetimes``)."""
@@ -255,6 +263,8 @@ def measure(quick: bool) -> dict:
         # share of a step (at the best batch) in the kernel, the world, the measures, the rest
         "step_shares": shares,
         **native_env_keys(native_env, best),
+        # the step the shipped stage 2 runs here: native where the kernel is the brain
+        "shipped_stage2_env": shipped_stage2_env(fastest),
         "compile_seconds": best.compile_s,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "quick": quick,
@@ -293,7 +303,8 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
             f'  with env = "native" (B = {out["native_env_batch"]}): '
             f"{out['assembly_steps_per_s_native_env']:,.0f} assembly-steps/s, "
             f"{out['native_env_ratio']:.2f}x the XLA env step; shipped stage 2 projected to "
-            f"{out['projected_run_minutes_shipped_stage2_native_env']:.0f} min",
+            f"{out['projected_run_minutes_shipped_stage2_native_env']:.0f} min"
+            + (" (the step it runs)" if out["shipped_stage2_env"] == "native" else ""),
             highlight=False,
         )
     sh = out["step_shares"]

@@ -309,38 +309,82 @@ def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
     return out
 
 
-def _check_same_experiment(study_dir: Path, seed: int, stage: Stage, exp: Experiment) -> None:
-    """Refuse to start a seed's stage on another experiment than the study's other seeds ran
-    it on: its file, a base it extends or a shipped file edited since (their config.toml is
-    the resolved text they began with; the description may change), or another env step
-    (a default changed in the code: their run.json records the step they ran), the seeds
-    would no longer be draws of one pipeline."""
+def _without_env(text: str) -> dict | None:
+    """An experiment's tables with the description and ``[evaluation] env`` left out (None
+    where the text is not TOML)."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return None
+    table.pop("description", None)
+    table.get("evaluation", {}).pop("env", None)
+    return table
+
+
+def _carried_env(ran: str, was: str, exp: Experiment, brain: str, source: str):
+    """The text a run began with, where it differs from ``exp`` in ``[evaluation] env`` alone
+    and still resolves to the step ``was`` the run ran (None otherwise)."""
+    from hcce.experiments.evaluator import env_step_of
+    from hcce.experiments.spec import experiment_from_text
+
+    tables = _without_env(ran)
+    if tables is None or tables != _without_env(exp.text):
+        return None
+    carried = experiment_from_text(ran, source)
+    return carried if env_step_of(carried, brain) == was else None
+
+
+def _stage_experiment(
+    study_dir: Path, seed: int, stage: Stage, exp: Experiment, say=print
+) -> Experiment:
+    """The experiment a seed's stage runs. The study's seeds are draws of one pipeline, so a
+    stage that now resolves to another experiment than its other seeds ran (its file, a base
+    it extends or a shipped file edited since: their config.toml is the resolved text they
+    began with; the description may change) is refused, and so is another env step (their
+    run.json records the step they ran). One change is carried over instead: where the
+    experiment now names another env step (a shipped file changed) and the stage's own
+    ``set`` names none, the stage runs the text its runs began with, under the step they ran,
+    for a new seed and a resume alike: a study begun under the XLA step goes on under it."""
     from hcce.brain.backend import resolve_backend
     from hcce.experiments.evaluator import env_step_of
 
-    env = None
-    for other in sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml")):
-        name = other.parent.parent.name
-        if name == f"seed-{seed}":
-            continue
+    brain = resolve_backend(exp.evaluation.backend)
+    sets_env = any(s.split("=", 1)[0].strip() == "evaluation.env" for s in stage.sets)
+    own = study_dir / f"seed-{seed}" / stage.name
+    if store.RunDir.exists(own):
+        runs = [own]  # a begun run: its own resume checks its config and env step
+    else:
+        runs = [p.parent for p in sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml"))]
+    for path in runs:
+        name = path.parent.name
         try:
-            run = store.RunDir.open(other.parent)
+            run = store.RunDir.open(path)
             ran, was = run.config_text, store.latest_env(run.info)
         except store.StoreError:
             continue  # not a run this check can read: its own resume names what is wrong
-        if not store.same_config(ran, exp.text, ignore=("description",)):
+        same = store.same_config(ran, exp.text, ignore=("description",))
+        carried = None if same or sets_env else _carried_env(ran, was, exp, brain, str(path))
+        if carried is not None:
+            now = env_step_of(exp, brain)
+            if now != was:
+                say(f"seed {seed} {stage.name}: goes on under the env step {was!r} the study "
+                    f"began with ({name}; the experiment now names {now!r})")  # fmt: skip
+            exp, same = carried, True
+        if path == own:
+            break
+        if not same:
             raise ExperimentError(
                 f"{study_dir}: stage {stage.name!r} now resolves to another experiment than "
-                f"{name} ran ({other}); go on with the code it began with, or start the "
-                "study in a new directory"
+                f"{name} ran ({path / 'config.toml'}); go on with the code it began with, or "
+                "start the study in a new directory"
             )
-        env = env or env_step_of(exp, resolve_backend(exp.evaluation.backend))
-        if was != env:
+        if was != env_step_of(exp, brain):
             raise ExperimentError(
-                f"{study_dir}: stage {stage.name!r} would run under the env step {env!r}, "
-                f"{name} ran under {was!r}; go on with the code it began with, or start the "
-                "study in a new directory"
+                f"{study_dir}: stage {stage.name!r} would run under the env step "
+                f"{env_step_of(exp, brain)!r}, {name} ran under {was!r}; go on with the code "
+                "it began with, or start the study in a new directory"
             )
+    return exp
 
 
 def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print) -> dict:
@@ -355,7 +399,10 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
         return done
     checks_path = base / f"{stage.name}.checks.json"
     checks = {int(k): v for k, v in (read_json(checks_path) or {}).items()}
-    exp = resolve_experiment(stage.experiment, stage.sets)
+    named = resolve_experiment(stage.experiment, stage.sets)
+    exp = _stage_experiment(study_dir, seed, stage, named, say)
+    # the stage's file and sets, or the text its runs began with where the env step is carried
+    what = (stage.experiment, stage.sets) if exp is named else (exp, ())
     start = time.perf_counter()
 
     def stop(state, engine, evaluate) -> bool:
@@ -385,14 +432,12 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
 
     base.mkdir(parents=True, exist_ok=True)
     started = store.RunDir.exists(out)
-    if not started:
-        _check_same_experiment(study_dir, seed, stage, exp)
     # a run finished but untested (killed between the two): only the test is left
     if not (started and store.RunDir.open(out).status == "finished"):
         try:
             run_experiment(
-                stage.experiment, out, seed=seed, epochs=stage.epochs, resume=started,
-                sources=_stage_sources(study_dir, seed, stage), sets=stage.sets, stop=stop,
+                what[0], out, seed=seed, epochs=stage.epochs, resume=started,
+                sources=_stage_sources(study_dir, seed, stage), sets=what[1], stop=stop,
                 keep=store.KeepPolicy(last=1), notify=say,
                 # a study goes on on another machine (recorded in run.json), never under
                 # another env step: that is another pipeline
