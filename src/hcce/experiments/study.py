@@ -354,7 +354,8 @@ def _stage_experiment(
     if store.RunDir.exists(own):
         runs = [own]  # a begun run: its own resume checks its config and env step
     else:
-        runs = [p.parent for p in sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml"))]
+        found = sorted(study_dir.glob(f"seed-*/{stage.name}/config.toml"))
+        runs = [p.parent for p in found if p.parent != own]
     for path in runs:
         name = path.parent.name
         try:
