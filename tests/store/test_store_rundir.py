@@ -212,3 +212,16 @@ def test_fork_copies_a_run_to_go_on_and_refuses_a_written_one(tmp_path) -> None:
     assert not (tmp_path / "copy" / "summary.json").exists()
     assert RunDir.open(tmp_path / "r").status == "finished"  # the source is only read
     RunDir.resume(tmp_path / "copy").close()  # and the copy resumes like any unfinished run
+
+
+def test_same_config_ignores_top_level_and_dotted_keys() -> None:
+    from hcce import store
+
+    a = 'description = "a"\n[evaluation]\nenv = "native"\nlifetimes = 2\n'
+    b = 'description = "b"\n[evaluation]\nlifetimes = 2\n'
+    assert not store.same_config(a, b) and not store.same_config(a, b, ignore=("description",))
+    assert store.same_config(a, b, ignore=("description", "evaluation.env"))
+    assert not store.same_config(a, b.replace("2", "3"), ignore=("description", "evaluation.env"))
+    # a dotted key whose table is absent, or not a table, leaves the rest compared
+    assert store.same_config("x = 1\n", "x = 1\n", ignore=("evaluation.env", "x.y"))
+    assert not store.same_config("[e]\nv = 1\n", "e = 1\n", ignore=("e.v",))

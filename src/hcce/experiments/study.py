@@ -309,26 +309,13 @@ def _stage_sources(study_dir: Path, seed: int, stage: Stage) -> dict[str, str]:
     return out
 
 
-def _without_env(text: str) -> dict | None:
-    """An experiment's tables with the description and ``[evaluation] env`` left out (None
-    where the text is not TOML)."""
-    try:
-        table = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return None
-    table.pop("description", None)
-    table.get("evaluation", {}).pop("env", None)
-    return table
-
-
 def _carried_env(ran: str, was: str, exp: Experiment, brain: str, source: str):
     """The text a run began with, where it differs from ``exp`` in ``[evaluation] env`` alone
     and still resolves to the step ``was`` the run ran (None otherwise)."""
     from hcce.experiments.evaluator import env_step_of
     from hcce.experiments.spec import experiment_from_text
 
-    tables = _without_env(ran)
-    if tables is None or tables != _without_env(exp.text):
+    if not store.same_config(ran, exp.text, ignore=("description", "evaluation.env")):
         return None
     carried = experiment_from_text(ran, source)
     return carried if env_step_of(carried, brain) == was else None
@@ -365,12 +352,12 @@ def _stage_experiment(
             continue  # not a run this check can read: its own resume names what is wrong
         same = store.same_config(ran, exp.text, ignore=("description",))
         carried = None if same or sets_env else _carried_env(ran, was, exp, brain, str(path))
+        env = env_step_of(exp, brain)
         if carried is not None:
-            now = env_step_of(exp, brain)
-            if now != was:
+            if env != was:
                 say(f"seed {seed} {stage.name}: goes on under the env step {was!r} the study "
-                    f"began with ({name}; the experiment now names {now!r})")  # fmt: skip
-            exp, same = carried, True
+                    f"began with ({name}; the experiment now names {env!r})")  # fmt: skip
+            exp, env, same = carried, was, True
         if path == own:
             break
         if not same:
@@ -379,11 +366,11 @@ def _stage_experiment(
                 f"{name} ran ({path / 'config.toml'}); go on with the code it began with, or "
                 "start the study in a new directory"
             )
-        if was != env_step_of(exp, brain):
+        if was != env:
             raise ExperimentError(
-                f"{study_dir}: stage {stage.name!r} would run under the env step "
-                f"{env_step_of(exp, brain)!r}, {name} ran under {was!r}; go on with the code "
-                "it began with, or start the study in a new directory"
+                f"{study_dir}: stage {stage.name!r} would run under the env step {env!r}, "
+                f"{name} ran under {was!r}; go on with the code it began with, or start the "
+                "study in a new directory"
             )
     return exp
 

@@ -85,15 +85,23 @@ def latest_env(info: Mapping) -> str:
 
 def same_config(old: str, new: str, ignore: tuple[str, ...] = ()) -> bool:
     """The same experiment: the same tables and values (comments and layout aside, so a
-    run started from an experiment file resumes from its resolved text and back), the
-    top-level keys in ``ignore`` aside; malformed text only equals itself."""
+    run started from an experiment file resumes from its resolved text and back), the keys
+    in ``ignore`` aside (``description``, or dotted into a table: ``evaluation.env``);
+    malformed text only equals itself."""
     try:
         tables = [tomllib.loads(text) for text in (old, new)]
     except tomllib.TOMLDecodeError:
         return old == new
     for table in tables:
         for key in ignore:
-            table.pop(key, None)
+            *path, last = key.split(".")
+            node = table
+            for part in path:
+                node = node.get(part)
+                if not isinstance(node, dict):
+                    break
+            else:
+                node.pop(last, None)
     return tables[0] == tables[1]
 
 
