@@ -6,6 +6,16 @@
         --base-key assembly_steps_per_s                     # this side's native env step
     python benchmarks/versus_commit.py HEAD~3 --pairs 5 --key epoch_seconds --lower-is-better \
         -- epoch --run runs/redesign-pm-t12 --chunks 4    # a real run's next epoch
+    python benchmarks/versus_commit.py 3689242 --run redesign-pm-t12 --epochs 3 \
+        -- --source wm-ss=wm-ss                           # real runs, each side its own code
+
+``--run EXPERIMENT`` times what a user runs instead of a benchmark: each side evolves the
+experiment from scratch (``hcce run EXPERIMENT --epochs K`` in a temporary directory, the
+arguments after ``--`` added), and its rate is the run's evaluations times the assembly-steps
+of one evaluation over the wall time of its epochs after the first (the first compiles). Both
+sides run what their own code makes of the experiment (its defaults, its env step, its
+evaluation count: distinct assemblies), and both evolutions differ where the codes do, so
+their epochs are not the same batches; the rate is of each code's own run.
 
 REV is checked out as a git worktree under ``.bench/REV`` (kept for the next call) and run with
 this checkout's interpreter and dependencies, its own ``src`` first on ``PYTHONPATH``: the two
@@ -19,9 +29,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sqlite3
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -52,10 +64,45 @@ def bench(tree: Path, args: list[str]) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def steps_per_evaluation(config: Path) -> int:
+    """Assembly-steps one evaluation of the run's experiment stands for (this checkout reads
+    both sides' config.toml: the same experiment text gives the same count)."""
+    sys.path.insert(0, str(ROOT / "src"))
+    from hcce.experiments.runner import resolve_experiment
+
+    exp = resolve_experiment(config)
+    return len(exp.tasks) * exp.evaluation.lifetimes * exp.world.lifetime_steps
+
+
+def real_run(tree: Path, experiment: str, epochs: int, args: list[str]) -> dict:
+    """``hcce run EXPERIMENT --epochs K`` from scratch with TREE's code; the rate of its epochs
+    after the first (the first compiles), from the run's own metrics."""
+    env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+    with tempfile.TemporaryDirectory(prefix="versus-") as tmp:
+        out = Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "hcce.cli", "run", experiment, "--epochs", str(epochs)]
+        cmd += ["--out", str(out), *args]
+        done = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            raise SystemExit(f"{tree}: {' '.join(cmd[2:])} failed:\n{done.stderr[-2000:]}")
+        with sqlite3.connect(out / "metrics.sqlite") as db:
+            rows = db.execute("select epoch, evaluations, wall_time from epochs order by epoch")
+            rows = [r for r in rows.fetchall() if r[0] >= 1]
+        steps = steps_per_evaluation(out / "config.toml")
+    evaluations, seconds = sum(r[1] for r in rows), sum(r[2] for r in rows)
+    return {
+        "assembly_steps_per_s": evaluations * steps / seconds,
+        "ms_per_evaluation": 1e3 * seconds / evaluations,
+        "epochs_timed": len(rows),
+        "evaluations": evaluations,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0],
-        epilog="Arguments after -- go to hcce bench, e.g. -- epoch --run RUN --chunks 4.",
+        epilog="Arguments after -- go to hcce bench (e.g. -- epoch --run RUN --chunks 4), or "
+        "with --run to hcce run (e.g. -- --source wm-ss=wm-ss --seed 1).",
     )
     parser.add_argument("rev", help="the commit to compare against (B)")
     parser.add_argument("--pairs", type=int, default=3, help="A/B pairs to run")
@@ -64,11 +111,17 @@ def main() -> None:
         "--base-key", help="JSON key read from REV's output (default: --key), for a key REV lacks"
     )
     parser.add_argument("--lower-is-better", action="store_true", help="e.g. for seconds")
+    parser.add_argument(
+        "--run", metavar="EXPERIMENT", help="time real runs of EXPERIMENT instead of hcce bench"
+    )
+    parser.add_argument("--epochs", type=int, default=3, help="--run: epochs a run (>= 2)")
     # Everything after "--" goes to hcce bench as it is (argparse would read its options).
     argv = sys.argv[1:]
     cut = argv.index("--") if "--" in argv else len(argv)
     opts = parser.parse_args(argv[:cut])
     opts.bench_args = argv[cut + 1 :]
+    if opts.run and opts.epochs < 2:
+        parser.error("--run needs --epochs 2 or more: the first epoch compiles and is not timed")
     sides = {"this checkout": ROOT, opts.rev: worktree(opts.rev)}
     ratios, same_key = [], []
     for pair in range(opts.pairs):
@@ -77,7 +130,10 @@ def main() -> None:
             load = os.getloadavg()[0]
             start = time.perf_counter()
             key = opts.key if tree == ROOT else (opts.base_key or opts.key)
-            outs[name] = bench(tree, opts.bench_args)
+            if opts.run:
+                outs[name] = real_run(tree, opts.run, opts.epochs, opts.bench_args)
+            else:
+                outs[name] = bench(tree, opts.bench_args)
             values[name] = float(outs[name][key])
             took = time.perf_counter() - start
             print(f"pair {pair + 1} {name:>14}: {key} {values[name]:,.1f} "

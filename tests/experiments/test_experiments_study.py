@@ -391,3 +391,24 @@ def test_an_interrupted_study_says_how_the_study_goes_on(tmp_path, monkeypatch) 
     line = " ".join(result.stderr.split())
     assert f"{run_dir} keeps its 1 complete epochs" in line
     assert f"hcce study run {study.source} --out {out} --seed 2 --stage q1" in line
+
+
+def test_a_study_directory_takes_more_seeds_and_nothing_else(tmp_path, monkeypatch) -> None:
+    """The same study with more seeds goes on in its directory (its copy lists them); fewer
+    seeds, or any other change, is another study and is refused."""
+    ran: list[int] = []
+    monkeypatch.setattr(st, "run_chain", lambda study, d, seed, stages, say: ran.append(seed) or [])
+    one = _study(tmp_path, seeds=(1, 2))
+    st.run_study(one, tmp_path / "s", say=lambda _: None)
+    lines: list[str] = []
+    more = st.study_from_text(one.text.replace("seeds = [1, 2]", "seeds = [1, 2, 3]"), "m.toml")
+    st.run_study(more, tmp_path / "s", say=lines.append)
+    assert ran == [1, 2, 1, 2, 3]
+    assert lines == [f"{tmp_path / 's'}: seeds added to the study: 3"]
+    assert st.load_study_dir(tmp_path / "s").seeds == (1, 2, 3)
+    fewer = st.study_from_text(one.text, "f.toml")  # seed 3 dropped from the reports: refused
+    other = st.study_from_text(more.text.replace("lifetimes = ", "lifetimes = 1", 1), "o.toml")
+    for study in (fewer, other):
+        with pytest.raises(ExperimentError, match="holds another study"):
+            st.run_study(study, tmp_path / "s", say=lambda _: None)
+    assert ran == [1, 2, 1, 2, 3]

@@ -465,6 +465,16 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     return result
 
 
+def _added_seeds(old: dict, new: dict) -> list[int] | None:
+    """The seeds ``new`` adds where it is ``old`` with more seeds and nothing else changed
+    (every old seed kept: a result on disk stays in the study's reports); else None."""
+    rest = lambda d: {k: v for k, v in d.items() if k != "seeds"}  # noqa: E731
+    before, after = old.get("seeds", []), new.get("seeds", [])
+    if rest(old) != rest(new) or not set(before) <= set(after):
+        return None
+    return [s for s in after if s not in before]
+
+
 def run_study(
     study: Study,
     study_dir: str | Path,
@@ -484,10 +494,15 @@ def run_study(
     if marker.is_file():
         old = tomllib.loads(marker.read_text(encoding="utf-8"))
         if old != tomllib.loads(study.text):
-            raise ExperimentError(
-                f"{study_dir}: holds another study (its study.toml differs); "
-                "choose another directory"
-            )
+            added = _added_seeds(old, tomllib.loads(study.text))
+            if added is None:
+                raise ExperimentError(
+                    f"{study_dir}: holds another study (its study.toml differs); "
+                    "choose another directory"
+                )
+            # more draws of the same pipeline: the directory's copy lists them from now on
+            atomic.write_text(marker, study.text)
+            say(f"{study_dir}: seeds added to the study: {', '.join(map(str, added))}")
     else:
         atomic.write_text(marker, study.text)
     if backend == "ray":

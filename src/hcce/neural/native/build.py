@@ -123,7 +123,9 @@ def vector_width() -> int:
     unless ``HCCE_VECTOR`` (4, 8 or 16) says otherwise (tests and benchmarks). Why not 16 on
     AVX-512: measured on an AVX-512 Xeon (docs/performance.md), a real stage-2 epoch ran
     303,661 assembly-steps/s at 8 lanes against 274,589 at 16: twice the tiles per chunk, and
-    no 512-bit clock penalty. The lane width changes speed, never a number."""
+    no 512-bit clock penalty; on an AMD Zen 5 (full-width 512-bit units) 16 lanes were slower
+    too (0.94x on a real epoch, 0.79x on random genomes). The lane width changes speed, never
+    a number."""
     env = os.environ.get("HCCE_VECTOR")
     if env:
         if env not in ("4", "8", "16"):
