@@ -12,7 +12,9 @@
 ``--run EXPERIMENT`` times what a user runs instead of a benchmark: each side evolves the
 experiment from scratch (``hcce run EXPERIMENT --epochs K`` in a temporary directory, the
 arguments after ``--`` added), and its rate is the run's evaluations times the assembly-steps
-of one evaluation over the wall time of its epochs after the first (the first compiles). Both
+of one evaluation over the wall time of its epochs after the first (the first compiles; a
+later epoch can meet a new shape of an epoch's last call and compile it, which the persistent
+compile cache serves from a side's second run on, so run two pairs or more). Both
 sides run what their own code makes of the experiment (its defaults, its env step, its
 evaluation count: distinct assemblies), and both evolutions differ where the codes do, so
 their epochs are not the same batches; the rate is of each code's own run.
