@@ -502,7 +502,8 @@ def run_study(
                 )
             # more draws of the same pipeline: the directory's copy lists them from now on
             atomic.write_text(marker, study.text)
-            say(f"{study_dir}: seeds added to the study: {', '.join(map(str, added))}")
+            if added:  # (else the same seeds in another order)
+                say(f"{study_dir}: seeds added to the study: {', '.join(map(str, added))}")
     else:
         atomic.write_text(marker, study.text)
     if backend == "ray":
