@@ -69,7 +69,8 @@ def bench(tree: Path, args: list[str]) -> dict:
 def steps_per_evaluation(config: Path) -> int:
     """Assembly-steps one evaluation of the run's experiment stands for (this checkout reads
     both sides' config.toml: the same experiment text gives the same count)."""
-    sys.path.insert(0, str(ROOT / "src"))
+    if str(ROOT / "src") not in sys.path:
+        sys.path.insert(0, str(ROOT / "src"))
     from hcce.experiments.runner import resolve_experiment
 
     exp = resolve_experiment(config)

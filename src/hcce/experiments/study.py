@@ -336,6 +336,7 @@ def _stage_experiment(
     from hcce.experiments.evaluator import env_step_of
 
     brain = resolve_backend(exp.evaluation.backend)
+    env = env_step_of(exp, brain)
     sets_env = any(s.split("=", 1)[0].strip() == "evaluation.env" for s in stage.sets)
     own = study_dir / f"seed-{seed}" / stage.name
     if store.RunDir.exists(own):
@@ -352,7 +353,6 @@ def _stage_experiment(
             continue  # not a run this check can read: its own resume names what is wrong
         same = store.same_config(ran, exp.text, ignore=("description",))
         carried = None if same or sets_env else _carried_env(ran, was, exp, brain, str(path))
-        env = env_step_of(exp, brain)
         if carried is not None:
             if env != was:
                 say(f"seed {seed} {stage.name}: goes on under the env step {was!r} the study "
@@ -465,12 +465,13 @@ def run_stage(study: Study, study_dir: Path, seed: int, stage: Stage, say=print)
     return result
 
 
-def _added_seeds(old: dict, new: dict) -> list[int] | None:
-    """The seeds ``new`` adds where it is ``old`` with more seeds and nothing else changed
-    (every old seed kept: a result on disk stays in the study's reports); else None."""
-    rest = lambda d: {k: v for k, v in d.items() if k != "seeds"}  # noqa: E731
-    before, after = old.get("seeds", []), new.get("seeds", [])
-    if rest(old) != rest(new) or not set(before) <= set(after):
+def _added_seeds(old: str, new: str) -> list[int] | None:
+    """The seeds study text ``new`` adds where it is ``old`` with more seeds and nothing else
+    changed (every old seed kept: a result on disk stays in the study's reports); else None."""
+    if not store.same_config(old, new, ignore=("seeds",)):
+        return None
+    before, after = (tomllib.loads(text).get("seeds", []) for text in (old, new))
+    if not set(before) <= set(after):
         return None
     return [s for s in after if s not in before]
 
@@ -492,9 +493,9 @@ def run_study(
     study_dir.mkdir(parents=True, exist_ok=True)
     marker = study_dir / "study.toml"
     if marker.is_file():
-        old = tomllib.loads(marker.read_text(encoding="utf-8"))
-        if old != tomllib.loads(study.text):
-            added = _added_seeds(old, tomllib.loads(study.text))
+        old = marker.read_text(encoding="utf-8")
+        if not store.same_config(old, study.text):
+            added = _added_seeds(old, study.text)
             if added is None:
                 raise ExperimentError(
                     f"{study_dir}: holds another study (its study.toml differs); "
