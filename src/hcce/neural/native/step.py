@@ -225,9 +225,13 @@ def _agent_orders(nparams: NativeParams):
 
 # A group of V assemblies takes the group path for an agent when its union of live synapses
 # needs fewer vector slots than the tile path's, weighted by what a group slot costs against a
-# tile slot: measured the same, ~33 cycles each with their per-row and per-tile work
-# (docs/performance.md, 2026-12-14, 84e54ef), so 1.
-GROUP_SLOT_COST = 1.0
+# tile slot. Measured the same when the group path came (~33 cycles each with their per-row and
+# per-tile work, docs/performance.md, 2026-12-14, 84e54ef); since then a group slot got cheaper
+# (one vector load of presynaptic values where a tile slot gathers eight, and a closed loop's
+# plasticity fused into the next step's drive walk), so 0.6: on real stage-2 epochs under the
+# native env step, 1.13-1.16x the epoch at 1 (docs/performance.md, 2026-12-25). Either path
+# gives the same numbers, so the weight changes speed only.
+GROUP_SLOT_COST = 0.6
 
 
 def _rule_kinds(rule_sel: jax.Array) -> jax.Array:
