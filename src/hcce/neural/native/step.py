@@ -229,7 +229,8 @@ def _agent_orders(nparams: NativeParams):
 # per-tile work, docs/performance.md, 2026-12-14, 84e54ef); since then a group slot got cheaper
 # (one vector load of presynaptic values where a tile slot gathers eight, and a closed loop's
 # plasticity fused into the next step's drive walk), so 0.6: on real stage-2 epochs under the
-# native env step, 1.13-1.16x the epoch at 1 (docs/performance.md, 2026-12-25). Either path
+# native env step 1.04-1.15x a fresh run's epoch 3 and 1.13x an epoch 20 against 1, nothing
+# late, where every group already takes it (docs/performance.md, 2026-12-25). Either path
 # gives the same numbers, so the weight changes speed only.
 GROUP_SLOT_COST = 0.6
 
