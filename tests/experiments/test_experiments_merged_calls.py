@@ -66,7 +66,7 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
     exp = _with_env("native")
     evaluator = Evaluator(exp, "native", lifetimes=2)
     assert evaluator.merges() == NATIVE_MERGES > 1
-    # 6 chunks (the last padded): one call of 4 chunks, then one of 2
+    # 6 chunks (the last padded): one call of 4 chunks, then the 2 left one a call
     batch = _batch(exp, CHUNK * (NATIVE_MERGES + 1) + 3)
     key = jax.random.key(4)
     calls = []
@@ -77,14 +77,14 @@ def test_merged_calls_give_the_table_of_one_call_per_chunk() -> None:
 
     spied = _spied(evaluator, calls)
     merged = coevo.evaluate_batch(spied, batch, key, CHUNK)
-    assert calls == [CHUNK * NATIVE_MERGES, CHUNK * 2]  # the engine did merge them
+    assert calls == [CHUNK * NATIVE_MERGES, CHUNK, CHUNK]  # the engine did merge them
     # every call dispatched before the first is read (the next one's preparation overlaps
     # the running one)
-    assert spied.events == ["dispatch", "dispatch", "collect", "collect"]
+    assert spied.events == ["dispatch"] * 3 + ["collect"] * 3
     one_at_a_time = _spied(evaluator, [])
     one_at_a_time.in_flight = 1  # as on an accelerator: each call read before the next
     serial = coevo.evaluate_batch(one_at_a_time, batch, key, CHUNK)
-    assert one_at_a_time.events == ["dispatch", "collect", "dispatch", "collect"]
+    assert one_at_a_time.events == ["dispatch", "collect"] * 3
     calls.clear()
     apart = coevo.evaluate_batch(one_chunk_a_call, batch, key, CHUNK)
     assert calls == [CHUNK] * (NATIVE_MERGES + 2)

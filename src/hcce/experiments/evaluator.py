@@ -161,8 +161,20 @@ def _lifetime_means(per_lifetime: dict) -> dict:
 
 
 # Chunks a native closed-loop call takes at once (Evaluator.merges): 256 assemblies of the
-# shipped stage 2, the size measured; a run's last call takes what is left (up to 4 shapes).
+# shipped stage 2, the size measured; the chunks left over after the last full call go one a
+# call (call_spans).
 NATIVE_MERGES = 4
+
+
+def call_spans(n_chunks: int, merges: int) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each evaluation call over ``n_chunks`` chunks: ``merges`` chunks a
+    call, then those left over one a call. Each call shape is compiled when a run first meets
+    it (~20-30 s on two busy cores): a leftover call of all that is left would meet up to
+    ``merges`` shapes in a run, one a call meets two. The leftovers lose only the merging's
+    small gain (docs/performance.md)."""
+    full = n_chunks // merges * merges
+    spans = [(at, at + merges) for at in range(0, full, merges)]
+    return spans + [(at, at + 1) for at in range(full, n_chunks)]
 
 
 @dataclass(frozen=True)
@@ -213,8 +225,8 @@ class Evaluator:
                 for a, b in itertools.pairwise(edges)
             )
 
-        for at in range(0, len(chunks), merges):
-            group = chunks[at : at + merges]
+        for at, stop in call_spans(len(chunks), merges):
+            group = chunks[at:stop]
             sizes = [len(next(iter(c.values()))) for c in group]
             batch = {n: np.concatenate([c[n] for c in group]) for n in group[0]}
             running.append((sizes, self._dispatch(batch, key)))
