@@ -25,6 +25,7 @@ from hcce.neural.native import (
     native_init,
     native_motor,
     native_params,
+    native_params_reference,
     native_simulate,
     native_step,
     to_native_state,
@@ -163,3 +164,33 @@ def test_rows_sorted_by_live_count_give_the_row_order_numbers(vector) -> None:
     lesion = jnp.asarray(rng.random((B, 2)) < 0.2, jnp.float32)
     assert_same_lifetime(params, (sorted_, plain), seq, lesion)
     _assert_round_trip(sorted_, random_state(params, rng))  # exact sorted too
+
+
+@pytest.mark.parametrize("vector", [4, 8])
+def test_packer_gives_the_reference_packing_bit_for_bit(vector) -> None:
+    # The kernel library's packer (pack.cc) against the packing written in XLA's array
+    # operations: every array equal, dtype included, for groups that take the group path and
+    # groups that do not (shared genomes, the padded last group of random ones), rows sorted
+    # or not, the group path on or off, and a covariance rule in one lane of a group (its
+    # group keeps to the tile path).
+    rng = np.random.default_rng(23)
+    shared = shared_genomes(SMALL, 4 * vector + 3, rng)
+    shared["P"][1, 6:30:4] = 0.45  # rule 4 in one lane of the first group
+    cases = [build_params(SMALL, shared), _setup(24, vector=vector)[2]]
+    flags = ({}, {"sort_rows": False}, {"groups": False})
+
+    @jax.jit  # one program a case: the reference's many small operations compile once
+    def both(params):
+        return [
+            (native_params(params, vector, **kw), native_params_reference(params, vector, **kw))
+            for kw in flags
+        ]
+
+    for params in cases:
+        for got, want in both(params):
+            assert got.layout == want.layout
+            for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+                assert a.dtype == b.dtype
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    modes = np.asarray(native_params(cases[0], vector).modes)
+    assert modes.any() and not modes.all()  # both paths packed

@@ -1,6 +1,7 @@
 """Compile, cache and register the C++ kernels (``brain_step.cc``: the brain step, and a
 whole closed loop in one call; ``env_step.cc``: the read-out, world step and measures of one
-step, shared through ``env_world.h``), one build per instruction-set level, in one library.
+step, shared through ``env_world.h``; ``pack.cc``: the brain's buffers packed, one agent a
+call), one build per instruction-set level, in one library.
 
 A *build* is the kernel compiled for one named ISA level (``x86-64-v3``: AVX2 + FMA;
 ``x86-64-v4``: AVX-512) with generic tuning, never ``-march=native``: one level's build is the
@@ -59,10 +60,11 @@ BASE_FLAGS = (
 )
 LINK_FLAGS = ("-shared", "-fopenmp")
 TARGET_PREFIX = "hcce_brain_step"
-SOURCES = ("brain_step.cc", "env_step.cc")
+SOURCES = ("brain_step.cc", "env_step.cc", "pack.cc")
 HEADERS = ("env_world.h",)  # included by the sources: part of what a build's digest covers
 ENV_SUFFIX = "_env"  # the env step's FFI target: the build's target name and this
 LOOP_SUFFIX = "_loop"  # the whole closed loop's (brain and env steps, many steps a call)
+PACK_SUFFIX = "_pack"  # the packing of one agent's buffers (hcce.neural.native.step)
 
 
 class NativeUnavailable(HcceError, RuntimeError):
@@ -236,6 +238,9 @@ def load(build: Build | None = None) -> str:
         )
         jax.ffi.register_ffi_target(
             build.target + LOOP_SUFFIX, jax.ffi.pycapsule(lib.HcceClosedLoop), platform="cpu"
+        )
+        jax.ffi.register_ffi_target(
+            build.target + PACK_SUFFIX, jax.ffi.pycapsule(lib.HccePack), platform="cpu"
         )
     except (NativeUnavailable, OSError) as exc:
         _failed[build] = str(exc)

@@ -11,7 +11,9 @@ the others after them (``slots`` maps each dense slot to its packed place), so t
 streams through what it reads with no gaps. ``consts`` then holds per agent 9 values per
 synapse set (eta, five rule coefficients, three selectors) and alpha, beta, theta of E and I;
 ``acts`` holds a_E then a_I per agent, each padded to whole tiles. The packing is computed
-once per lifetime, inside the jitted rollout, within each agent's region of the buffers.
+once per lifetime, inside the jitted rollout, within each agent's region of the buffers, by
+the kernel library's packer (``pack.cc``); :func:`native_params_reference` writes the same
+packing in XLA's array operations, the packer's test oracle.
 
 Row order: the tiles take an agent's E rows, and its I rows, sorted by their live synapse
 counts (descending, stable, per assembly): rows with similar counts share a tile, so a tile's
@@ -42,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.neural.native.build import Build, load, vector_width
+from hcce.neural.native.build import PACK_SUFFIX, Build, load, vector_width
 from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
 from hcce.neural.params import NetworkParams, params_rows, repeat_rows
 from hcce.neural.spec import NetworkSpec
@@ -249,7 +251,69 @@ def native_params(
     loaded kernel's native SIMD width (the fast one). ``groups``: let groups of ``vector``
     consecutive assemblies that share an agent's connectivity take the kernel's group path
     for it; ``sort_rows``: tile the rows by live count (both the same results: the same terms
-    summed in the same order; off only to test and measure that)."""
+    summed in the same order; off only to test and measure that).
+
+    Packed by the kernel library's packer (``pack.cc``, one call per agent), which gives the
+    arrays of :func:`native_params_reference` (tested), the XLA formulation, bit for bit: on
+    a real stage-2 call XLA's gathers and scatters took ~10% of each device's time."""
+    spec = params.spec
+    batch = params_rows(params)
+    v = vector or vector_width()
+    if v not in (4, 8, 16):
+        raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
+    layout = tile_layout(spec, batch, v)
+    target = load() + PACK_SUFFIX
+    full = batch // v * v if groups else 0  # assemblies in whole groups
+    consts, cols, slots, counts, modes, row_maps, rules = [], [], [], [], [], [], []
+    for index, agent in enumerate(spec.agents):
+        w_off = _agent_meta(layout, index)[4]
+        p = params.agents[agent.name]
+        n_pre = _agent_meta(layout, index)[2] + agent.n_e + agent.n_i
+        n_rows = (_tiles(agent.n_e, v) + _tiles(agent.n_i, v)) * v
+        region = jax.ShapeDtypeStruct((batch, n_rows * n_pre), jnp.float32)
+        shapes = (
+            region,
+            jax.ShapeDtypeStruct(region.shape, jnp.int16),
+            jax.ShapeDtypeStruct(region.shape, jnp.int32),
+            jax.ShapeDtypeStruct((batch, 3 * n_rows // v), jnp.int32),
+            jax.ShapeDtypeStruct((batch,), jnp.int32),
+            jax.ShapeDtypeStruct((batch, n_rows), jnp.int16),
+        )
+        out = jax.ffi.ffi_call(target, shapes)(
+            *(c.astype(jnp.float32) for c in p.coef),
+            _rule_kinds(p.rule_sel).astype(jnp.int32),
+            vector=np.int64(v),
+            sort_rows=np.int64(sort_rows),
+            full=np.int64(full),
+            w_off=np.int64(w_off),
+            n_weights=np.int64(layout.n_weights),
+            cost=np.float32(GROUP_SLOT_COST),
+        )
+        for into, x in zip((consts, cols, slots, counts, modes, row_maps), out, strict=True):
+            into.append(x)
+        sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
+        pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
+        rules += [
+            sets.reshape(batch, -1).astype(jnp.float32),
+            pops.reshape(batch, -1).astype(jnp.float32),
+        ]
+    return NativeParams(
+        consts=jnp.concatenate([*consts, *rules], axis=-1),
+        cols=jnp.concatenate(cols, axis=-1),
+        counts=jnp.concatenate(counts, axis=-1),
+        modes=jnp.stack(modes, axis=-1),
+        slots=jnp.concatenate(slots, axis=-1),
+        rows=jnp.concatenate(row_maps, axis=-1),
+        layout=layout,
+        spec=spec,
+    )
+
+
+def native_params_reference(
+    params: NetworkParams, vector: int | None = None, groups: bool = True, sort_rows: bool = True
+) -> NativeParams:
+    """:func:`native_params` in XLA's array operations, the packing's reference: what each
+    array holds, written as cumulative sums, sorts, gathers and scatters over the batch."""
     spec = params.spec
     batch = params_rows(params)
     v = vector or vector_width()
