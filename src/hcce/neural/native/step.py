@@ -244,6 +244,27 @@ def _rule_kinds(rule_sel: jax.Array) -> jax.Array:
     )
 
 
+def _batch_layout(params: NetworkParams, vector: int | None) -> tuple[int, int, TileLayout]:
+    """``(batch, vector, layout)`` of ``params`` packed in tiles of ``vector`` rows (default:
+    the kernel's width), the width checked."""
+    batch = params_rows(params)
+    v = vector or vector_width()
+    if v not in (4, 8, 16):
+        raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
+    return batch, v, tile_layout(params.spec, batch, v)
+
+
+def _rule_params(p, batch: int) -> list[jax.Array]:
+    """One agent's rule parameters per set (eta, five coefficients, three selectors) and its
+    populations' alpha, beta, theta, each ``[B, n]`` float32: the tail of ``consts``."""
+    sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
+    pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
+    return [
+        sets.reshape(batch, -1).astype(jnp.float32),
+        pops.reshape(batch, -1).astype(jnp.float32),
+    ]
+
+
 def native_params(
     params: NetworkParams, vector: int | None = None, groups: bool = True, sort_rows: bool = True
 ) -> NativeParams:
@@ -257,18 +278,15 @@ def native_params(
     arrays of :func:`native_params_reference` (tested), the XLA formulation, bit for bit: on
     a real stage-2 call XLA's gathers and scatters took ~10% of each device's time."""
     spec = params.spec
-    batch = params_rows(params)
-    v = vector or vector_width()
-    if v not in (4, 8, 16):
-        raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
-    layout = tile_layout(spec, batch, v)
+    batch, v, layout = _batch_layout(params, vector)
     target = load() + PACK_SUFFIX
     full = batch // v * v if groups else 0  # assemblies in whole groups
     consts, cols, slots, counts, modes, row_maps, rules = [], [], [], [], [], [], []
     for index, agent in enumerate(spec.agents):
-        w_off = _agent_meta(layout, index)[4]
+        meta = _agent_meta(layout, index)
+        n_a, w_off = meta[2], meta[4]
         p = params.agents[agent.name]
-        n_pre = _agent_meta(layout, index)[2] + agent.n_e + agent.n_i
+        n_pre = n_a + agent.n_e + agent.n_i
         n_rows = (_tiles(agent.n_e, v) + _tiles(agent.n_i, v)) * v
         region = jax.ShapeDtypeStruct((batch, n_rows * n_pre), jnp.float32)
         shapes = (
@@ -291,12 +309,7 @@ def native_params(
         )
         for into, x in zip((consts, cols, slots, counts, modes, row_maps), out, strict=True):
             into.append(x)
-        sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
-        pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
-        rules += [
-            sets.reshape(batch, -1).astype(jnp.float32),
-            pops.reshape(batch, -1).astype(jnp.float32),
-        ]
+        rules += _rule_params(p, batch)
     return NativeParams(
         consts=jnp.concatenate([*consts, *rules], axis=-1),
         cols=jnp.concatenate(cols, axis=-1),
@@ -315,11 +328,7 @@ def native_params_reference(
     """:func:`native_params` in XLA's array operations, the packing's reference: what each
     array holds, written as cumulative sums, sorts, gathers and scatters over the batch."""
     spec = params.spec
-    batch = params_rows(params)
-    v = vector or vector_width()
-    if v not in (4, 8, 16):
-        raise ValueError(f"vector width {v}: the kernel has tiles of 4, 8 or 16 rows")
-    layout = tile_layout(spec, batch, v)
+    batch, v, layout = _batch_layout(params, vector)
     full = batch // v * v if groups else 0  # assemblies in whole groups
     consts, cols, counts, places, rules, modes, row_maps = [], [], [], [], [], [], []
     for index, agent in enumerate(spec.agents):
@@ -351,13 +360,8 @@ def native_params_reference(
         # tile_max stays the sorted tiles' count: it places and counts only the tile path's
         # assemblies (the group path's get theirs from _group_layout below).
         row_maps.append(order.astype(jnp.int16))
-        sets = jnp.concatenate([p.eta[..., None], p.rule_coef, p.rule_sel], axis=-1)
-        pops = jnp.stack([p.alpha, p.beta, p.theta], axis=-1)
         consts.append(_to_tiles(_permute(rows, orders, cuts), v))
-        rules += [
-            sets.reshape(batch, -1).astype(jnp.float32),
-            pops.reshape(batch, -1).astype(jnp.float32),
-        ]
+        rules += _rule_params(p, batch)
         tile_cols = _to_tiles(index, v)
         cols.append(tile_cols)
         # Tile path: per assembly, the slots the kernel reads first (tile, set, slot, lane
