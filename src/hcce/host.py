@@ -24,6 +24,16 @@ def cpu_flags() -> frozenset[str]:
     return frozenset()
 
 
+def cpu_vendor() -> str | None:
+    """The CPU's vendor as /proc/cpuinfo names it (``AuthenticAMD``, ``GenuineIntel``), None
+    where it is missing (e.g. AArch64). Chooses between code paths that compute the same
+    numbers at different speeds, never a number."""
+    for line in _cpuinfo():
+        if line.startswith("vendor_id"):
+            return line.split(":", 1)[1].strip()
+    return None
+
+
 def cpu_model() -> str | None:
     for line in _cpuinfo():
         if line.startswith("model name"):

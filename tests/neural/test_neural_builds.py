@@ -29,6 +29,7 @@ from neural_cases import (
 )
 from neural_cases import to_reference_state as to_ref
 
+from hcce.errors import HcceError
 from hcce.neural import reference
 from hcce.neural.native import Build, available, native_params, runnable_isas
 from hcce.neural.native import build as native_build
@@ -171,3 +172,42 @@ def test_a_failed_compile_names_the_compilers_first_error(tmp_path) -> None:
     assert message.startswith("compiling the native kernel failed: ")
     assert "bad.cc:2" in message and "error:" in message and "no_such_name" in message
     assert not out.exists() and list(tmp_path.iterdir()) == [bad]  # nothing half-built left
+
+
+@pytest.mark.skipif("x86-64-v4" not in ISAS, reason="the gather instruction is in AVX-512 builds")
+@pytest.mark.parametrize("lanes", (8, 16))
+def test_the_gather_instruction_and_scalar_loads_live_the_same_lifetime(
+    lanes, lifetime, first, monkeypatch
+) -> None:
+    # Which way the tile path reads presynaptic values is chosen per host for speed; both
+    # must load the same values. The choice is read when a call is traced: each setting gets
+    # its own traced function, and its program must carry the attribute it asked for.
+    from hcce.neural.native import native_init, native_simulate, to_network_state
+
+    params, seq, lesion = lifetime
+    nparams = native_params(params, lanes, groups=False)  # the tile path: where it gathers
+    build = Build("x86-64-v4")
+    for how, attribute in (("instruction", "gather = 1"), ("loads", "gather = 0")):
+        monkeypatch.setenv("HCCE_GATHER", how)
+        sim = jax.jit(lambda *a, build: native_simulate(*a, build=build), static_argnames="build")
+        args = (nparams, native_init(nparams, params), seq, lesion)
+        assert attribute in sim.lower(*args, build=build).as_text()
+        final, motors = sim(*args, build=build)
+        lived = (to_network_state(nparams, final), np.asarray(motors))
+        try:
+            assert_identical_lifetimes(params, first, lived)
+        except AssertionError as exc:
+            raise AssertionError(f"{lanes} lanes, HCCE_GATHER={how}: {exc}") from None
+
+
+def test_the_gather_choice(monkeypatch) -> None:
+    monkeypatch.delenv("HCCE_GATHER", raising=False)
+    monkeypatch.setattr(native_build, "cpu_vendor", lambda: "AuthenticAMD")
+    assert not native_build.hardware_gather()  # slower on every AMD core measured
+    monkeypatch.setattr(native_build, "cpu_vendor", lambda: "GenuineIntel")
+    assert native_build.hardware_gather()
+    monkeypatch.setenv("HCCE_GATHER", "loads")
+    assert not native_build.hardware_gather()
+    monkeypatch.setenv("HCCE_GATHER", "fast")
+    with pytest.raises(HcceError, match=r"HCCE_GATHER='fast': choose instruction or loads"):
+        native_build.hardware_gather()

@@ -221,19 +221,26 @@ struct Kernel {
     return v;
   }
   static inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof(vf)); }
-  // The presynaptic values of one vector slot. Where the build targets AVX-512 (newer cores)
-  // the hardware gather: measured 7% faster on the kernel than scalar loads on an AVX-512 Xeon
-  // (docs/performance.md, 2026-12-17, 0efba3d). Elsewhere scalar loads: on Zen 1 the gather
-  // instruction was slower (2026-12-13, 0609ff0), on Zen 3 too (0.89x, 2026-12-24), and a
-  // vector of indices costs an extract per lane. Same values either way.
+  // The presynaptic values of one vector slot, by the hardware gather instruction (kHw, in
+  // AVX-512 builds only) or by scalar loads; the same values either way. Which is faster
+  // depends on the core, not the ISA level: the gather was 7% faster on an AVX-512 Xeon
+  // (docs/performance.md, 2026-12-17, 0efba3d), slower on every AMD core measured (Zen 1,
+  // 2026-12-13; Zen 3, 0.89x, 2026-12-24; Zen 5, AVX-512, the tile path ~1.3x slower,
+  // 2026-12-25). So the call says which (the `gather` attribute, chosen per host).
+#if defined(__AVX512F__)
+  static constexpr bool kHasHardwareGather = true;
+#else
+  static constexpr bool kHasHardwareGather = false;
+#endif
+  template <bool kHw>
   static inline vf gather(const float* base, const int16_t* idx) {
 #if defined(__AVX512F__)
-    if constexpr (V == 8) {
+    if constexpr (kHw && V == 8) {
       const __m256i i = _mm256_cvtepi16_epi32(_mm_loadu_si128((const __m128i*)idx));
       const __m256 g = _mm256_i32gather_ps(base, i, 4);
       return load(reinterpret_cast<const float*>(&g));
     }
-    if constexpr (V == 16) {
+    if constexpr (kHw && V == 16) {
       const __m512i i = _mm512_cvtepi16_epi32(_mm256_loadu_si256((const __m256i*)idx));
       const __m512 g = _mm512_i32gather_ps(i, base, 4);
       return load(reinterpret_cast<const float*>(&g));
@@ -457,6 +464,7 @@ struct Kernel {
   // dependent chain (the sigmoid's exp and division) that its own plasticity waits for; done
   // tile after tile the chains overlap one another instead of stalling each tile's update
   // (measured: docs/performance.md, 2026-12-17, 8df3bec). The same operations on the same values.
+  template <bool kHw>
   static void agent_tiles(const Assembly& g, const Agent& ag, const float* outputs,
                           ffi::Span<const int64_t> link_meta, bool learn, Scratch& s) {
     float* pre = s.pre.data();
@@ -483,7 +491,7 @@ struct Kernel {
       float* x_out = xs + (slot - ag.w_off);
       vf h = {};
       for (int64_t k = 0; k < n; ++k) {
-        const vf x = gather(pre, col + k * V);
+        const vf x = gather<kHw>(pre, col + k * V);
         store(x_out + k * V, x);
         h = fma(load(c + k * V) * load(w + k * V), x, h);
       }
@@ -499,7 +507,7 @@ struct Kernel {
       // This tile's rows (a permutation of the agent's rows): their activations at t, then
       // at t + 1 in place (the presynaptic values were copied above).
       const int16_t* row = g.rows + ag.act_off + t * V;
-      const vf a_old = gather(act, row);
+      const vf a_old = gather<kHw>(act, row);
       const vf y = fma(alpha, target - a_old, a_old);
       for (int l = 0; l < V; ++l) act[row[l]] = y[l];
       store(hs + t * V, y);
@@ -793,10 +801,11 @@ struct Kernel {
   // loop's steps) the group path's plasticity of each step is left pending for the next
   // one's drive pass, or for finish_group after the last. The tile path learns at the end of
   // each step either way: fused there (its gathered copies kept per assembly, a loop per set)
-  // it ran slower (random genomes, B = 64, one thread: 0.88x).
+  // it ran slower (random genomes, B = 64, one thread: 0.88x). hw_gather: the tile path's
+  // presynaptic values by the gather instruction where the build has it (gather).
   static void step_group(const Assembly* lanes, int n_lanes, const std::vector<Agent>& agents,
                          ffi::Span<const int64_t> link_meta, int64_t n_sensors, bool learn,
-                         Scratch& s, Lifetime* life) {
+                         bool hw_gather, Scratch& s, Lifetime* life) {
     float* outputs[V];
     const int64_t n_out = static_cast<int64_t>(s.outputs.size()) / V;
     for (int l = 0; l < n_lanes; ++l) {
@@ -813,10 +822,12 @@ struct Kernel {
       agent_group(lanes, agents[a], outputs, link_meta, carry_of(life, a, learn, s),
                   rules_of(lanes, agents[a], a, life, s, own));
     }
+    const auto tiles = kHasHardwareGather && hw_gather ? agent_tiles<kHasHardwareGather>
+                                                       : agent_tiles<false>;
     for (int l = 0; l < n_lanes; ++l)
       for (size_t a = 0; a < agents.size(); ++a)
         if (!full || lanes[0].modes[a] == 0)
-          agent_tiles(lanes[l], agents[a], outputs[l], link_meta, learn, s);
+          tiles(lanes[l], agents[a], outputs[l], link_meta, learn, s);
     if (life != nullptr) {
       life->rules_ready = true;
       life->pending = learn;
@@ -843,14 +854,18 @@ struct Shape {
   std::vector<Agent> agents;
   int64_t batch, n_const, n_w, n_act, n_agents, n_counts, n_e_total, max_pre, max_region;
   int64_t max_tiles, vector;
+  bool hw_gather;  // the tile path's presynaptic values by the gather instruction (gather)
 };
 
 const char* shape_of(const ffi::Buffer<ffi::F32>& consts, const ffi::Buffer<ffi::S16>& cols,
                      const ffi::Buffer<ffi::S32>& counts, const ffi::Buffer<ffi::S32>& modes,
                      const ffi::Buffer<ffi::S16>& rows, const ffi::Buffer<ffi::F32>& weights_in,
                      const ffi::Buffer<ffi::F32>& acts_in, const ffi::Buffer<ffi::F32>& lesion,
-                     ffi::Span<const int64_t> agent_meta, int64_t vector, Shape& sh) {
+                     ffi::Span<const int64_t> agent_meta, int64_t vector, int64_t gather,
+                     Shape& sh) {
   if (vector != 4 && vector != 8 && vector != 16) return "vector must be 4, 8 or 16";
+  if (gather != 0 && gather != 1) return "gather must be 0 (scalar loads) or 1 (instruction)";
+  sh.hw_gather = gather == 1;
   const auto dims = consts.dimensions();
   if (dims.size() != 2) return "consts must be [batch, n]";
   sh.batch = dims[0], sh.n_const = dims[1], sh.vector = vector;
@@ -902,11 +917,14 @@ int lanes_of(const Shape& sh, int64_t group, const ffi::Buffer<ffi::F32>& consts
 void step_group(const Shape& sh, const Assembly* lanes, int n_lanes, int64_t n_sens,
                 ffi::Span<const int64_t> link_meta, bool learn, Scratch& s, Lifetime* life) {
   if (sh.vector == 4)
-    Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
+    Kernel<4>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, sh.hw_gather, s,
+                          life);
   else if (sh.vector == 8)
-    Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
+    Kernel<8>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, sh.hw_gather, s,
+                          life);
   else
-    Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, s, life);
+    Kernel<16>::step_group(lanes, n_lanes, sh.agents, link_meta, n_sens, learn, sh.hw_gather,
+                           s, life);
 }
 
 void finish_group(const Shape& sh, const Assembly* lanes, int n_lanes, Scratch& s,
@@ -979,10 +997,10 @@ ffi::Error BrainStepImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> col
                          ffi::ResultBuffer<ffi::F32> acts_out,
                          ffi::Span<const int64_t> agent_meta,
                          ffi::Span<const int64_t> link_meta, int64_t learn, int64_t threads,
-                         int64_t vector) {
+                         int64_t vector, int64_t gather) {
   Shape sh;
   if (const char* why = shape_of(consts, cols, counts, modes, rows, weights_in, acts_in, lesion,
-                                 agent_meta, vector, sh))
+                                 agent_meta, vector, gather, sh))
     return ffi::Error::InvalidArgument(std::string("hcce brain step: ") + why);
   const int64_t n_sens = sensors.dimensions()[1];
   float* w = weights_out->typed_data();
@@ -1026,11 +1044,11 @@ ffi::Error ClosedLoopImpl(ffi::Buffer<ffi::F32> consts, ffi::Buffer<ffi::S16> co
                           ffi::ResultBuffer<ffi::F32> acc_f, ffi::ResultBuffer<ffi::S32> acc_i,
                           ffi::Span<const int64_t> agent_meta,
                           ffi::Span<const int64_t> link_meta, int64_t learn, int64_t threads,
-                          int64_t vector, ffi::Span<const float> world,
+                          int64_t vector, int64_t gather, ffi::Span<const float> world,
                           ffi::Span<const int64_t> sizes, ffi::Span<const float> readout) {
   Shape sh;
   if (const char* why = shape_of(consts, cols, counts, modes, rows, weights_in, acts_in, lesion,
-                                 agent_meta, vector, sh))
+                                 agent_meta, vector, gather, sh))
     return ffi::Error::InvalidArgument(std::string("hcce closed loop: ") + why);
   hcce_env::Constants k;
   if (const char* why = hcce_env::parse(world.begin(), world.size(), sizes.begin(), sizes.size(),
@@ -1110,7 +1128,8 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceBrainStep, BrainStepImpl,
                                   .Attr<ffi::Span<const int64_t>>("link_meta")
                                   .Attr<int64_t>("learn")
                                   .Attr<int64_t>("threads")
-                                  .Attr<int64_t>("vector"));
+                                  .Attr<int64_t>("vector")
+                                  .Attr<int64_t>("gather"));
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceClosedLoop, ClosedLoopImpl,
                               ffi::Ffi::Bind()
@@ -1140,6 +1159,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(HcceClosedLoop, ClosedLoopImpl,
                                   .Attr<int64_t>("learn")
                                   .Attr<int64_t>("threads")
                                   .Attr<int64_t>("vector")
+                                  .Attr<int64_t>("gather")
                                   .Attr<ffi::Span<const float>>("world")
                                   .Attr<ffi::Span<const int64_t>>("sizes")
                                   .Attr<ffi::Span<const float>>("readout"));

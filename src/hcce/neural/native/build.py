@@ -37,7 +37,7 @@ import jax
 import jaxlib
 
 from hcce.errors import HcceError
-from hcce.host import cpu_flags
+from hcce.host import cpu_flags, cpu_vendor
 
 # What each level needs, as /proc/cpuinfo names the features (``abm`` is LZCNT). The OS must
 # also save the wide registers (``xsave``/``osxsave``), which the kernel's own flags imply.
@@ -134,6 +134,21 @@ def vector_width() -> int:
             raise HcceError(f"HCCE_VECTOR={env!r}: choose 4, 8 or 16")
         return int(env)
     return 8
+
+
+def hardware_gather() -> bool:
+    """Whether the tile path reads a vector slot's presynaptic values with the gather
+    instruction (AVX-512 builds; an AVX2 build always uses scalar loads) or with scalar loads:
+    ``HCCE_GATHER`` (``instruction`` or ``loads``), else the instruction on every CPU but
+    AMD's. Measured (docs/performance.md): the instruction 7% faster on an AVX-512 Xeon, and
+    slower on every AMD core measured (on a Zen 5, AVX-512, the tile path ~1.3x faster with
+    scalar loads). The same values are loaded either way: speed only, never a number."""
+    env = os.environ.get("HCCE_GATHER")
+    if env:
+        if env not in ("instruction", "loads"):
+            raise HcceError(f"HCCE_GATHER={env!r}: choose instruction or loads")
+        return env == "instruction"
+    return cpu_vendor() != "AuthenticAMD"
 
 
 def cache_dir() -> Path:

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from hcce.neural.native.build import PACK_SUFFIX, Build, load, vector_width
+from hcce.neural.native.build import PACK_SUFFIX, Build, hardware_gather, load, vector_width
 from hcce.neural.network import NetworkState, init_state, motor_from_motor_agent
 from hcce.neural.params import NetworkParams, params_rows, repeat_rows
 from hcce.neural.spec import NetworkSpec
@@ -580,6 +580,7 @@ def kernel_attributes(layout: TileLayout, learn: bool, threads: int) -> dict:
         learn=np.int64(learn),
         threads=np.int64(threads),
         vector=np.int64(layout.vector),
+        gather=np.int64(hardware_gather()),  # speed only: the same values either way
     )
 
 
