@@ -12,7 +12,7 @@ from experiment_cases import STAGE_1, write
 from hcce.cli import app
 from hcce.experiments.runner import resolve_experiment, run_experiment
 from hcce.neural.native import available
-from hcce.neural.native.build import vector_width
+from hcce.neural.native.build import gather_mode, vector_width
 
 KEYS = {
     "assembly_steps_per_s",
@@ -54,7 +54,9 @@ def test_bench_quick_json() -> None:
     assert out["shipped_stage2_env"] == ("native" if out["path"] == "native" else "xla")
     if out["path"] != "native":
         assert not native_env and out["native_env_ratio"] is None
+        assert out["kernel_gather"] is None
         return
+    assert out["kernel_gather"] == gather_mode()
     assert out["assembly_steps_per_s_native_env"] == max(native_env)
     rate = out["assembly_steps_per_s_native_env"]
     assert out["native_env_ratio"] == pytest.approx(rate / out["assembly_steps_per_s"])

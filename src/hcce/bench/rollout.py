@@ -214,6 +214,7 @@ def native_env_keys(native_env: Row | None, best: Row) -> dict:
 
 def measure(quick: bool) -> dict:
     from hcce.brain.backend import resolve_backend
+    from hcce.neural.native.build import gather_mode
 
     fastest = resolve_backend("auto")
     batches = (8,) if quick else (32, 64, 128, 256)
@@ -265,6 +266,9 @@ def measure(quick: bool) -> dict:
         **native_env_keys(native_env, best),
         # the step the shipped stage 2 runs here: native where the kernel is the brain
         "shipped_stage2_env": shipped_stage2_env(fastest),
+        # how the kernel's tile path read presynaptic values (speed only; random genomes take
+        # the tile path alone)
+        "kernel_gather": gather_mode() if fastest == "native" else None,
         "compile_seconds": best.compile_s,
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "quick": quick,
@@ -307,6 +311,8 @@ def run(quick: bool = False, console: Console | None = None, as_json: bool = Fal
             + (" (the step it runs)" if out["shipped_stage2_env"] == "native" else ""),
             highlight=False,
         )
+    if out["kernel_gather"] is not None:
+        console.print(f"  kernel tile path's presynaptic reads: {out['kernel_gather']}")
     sh = out["step_shares"]
     if sh is not None:
         console.print(

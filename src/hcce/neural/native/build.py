@@ -151,6 +151,13 @@ def hardware_gather() -> bool:
     return cpu_vendor() != "AuthenticAMD"
 
 
+def gather_mode(build: Build | None = None) -> str:
+    """How ``build``'s tile path (default: this process's build) reads presynaptic values on
+    this host: ``instruction`` or ``loads`` (:func:`hardware_gather`)."""
+    build = build or default_build()
+    return "instruction" if build.isa == "x86-64-v4" and hardware_gather() else "loads"
+
+
 def cache_dir() -> Path:
     root = os.environ.get("HCCE_CACHE_DIR") or Path.home() / ".cache" / "hcce"
     return Path(root) / "native"
