@@ -81,13 +81,18 @@ def resolve_backend(name: str = "auto") -> str:
     return name
 
 
-def brain_ops(name: str, threads: int | None = None, groups: bool = True) -> BrainOps:
+def brain_ops(
+    name: str, threads: int | None = None, groups: bool = True, gather: bool | None = None
+) -> BrainOps:
     """The backend's functions; ``threads``: the native kernel's threads (None: all cores);
-    ``groups``: whether the native kernel may take its group path (same numbers; off only to
-    measure what it gains)."""
+    ``groups``: whether the native kernel may take its group path; ``gather``: its tile path
+    by the gather instruction (None: this host's choice). The same numbers either way: the
+    last two are there to measure what they gain."""
     ops = {"jax": JAX_OPS, "native": NATIVE_OPS}[name]
-    if name == "native" and threads is not None:
-        step = lambda p, s, x, lesion: native.native_step(p, s, x, lesion, threads=threads)  # noqa: E731
+    if name == "native" and (threads is not None or gather is not None):
+        step = lambda p, s, x, lesion: native.native_step(  # noqa: E731
+            p, s, x, lesion, threads=threads, gather=gather
+        )
         ops = replace(ops, step=step)
     if name == "native" and not groups:
         ops = replace(

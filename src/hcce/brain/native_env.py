@@ -278,6 +278,7 @@ def closed_loop(
     packed: tuple[jax.Array, jax.Array, jax.Array, jax.Array],
     threads: int,
     build: Build | None = None,
+    gather: bool | None = None,
 ):
     """``noise.shape[0]`` steps of the whole closed loop in one call: per step the native brain
     step (``hcce.neural.native.native_step``) from the observation, then :func:`env_step`'s
@@ -296,7 +297,7 @@ def closed_loop(
         noise.astype(jnp.float32),
         obs.astype(jnp.float32),
         *packed,
-        **kernel_attributes(nparams.layout, True, threads),
+        **kernel_attributes(nparams.layout, True, threads, gather),
         world=consts.world,
         sizes=consts.sizes,
         readout=consts.readout,

@@ -74,6 +74,9 @@ class RolloutConfig:
     record: tuple[str, ...] = ()
     threads: int | None = None  # native kernel threads (None: one per available core)
     groups: bool = True  # the native kernel's group path (same numbers; off to measure it)
+    # the native kernel's tile path by the gather instruction (None: this host's choice,
+    # hcce.neural.native.build.hardware_gather; the same numbers either way)
+    gather: bool | None = None
     # Assemblies per scan (per device): None = NATIVE_SUB_BATCH on the native kernel with one
     # thread and the XLA env step, else the whole batch; 0 = the whole batch. See
     # :func:`sub_batch_size`.
@@ -168,7 +171,9 @@ def lifetimes(
     # the backend cannot split them (pieces None) each scan prepares its own and XLA drops
     # this unused whole-batch packing.
     prepared = _prepare(params, batch, config)
-    pieces = brain_ops(config.backend, config.threads, config.groups).split_prepared(prepared, n)
+    pieces = brain_ops(config.backend, config.threads, config.groups, config.gather).split_prepared(
+        prepared, n
+    )
     params = repeat_rows(params, batch // params_rows(params))
     # Each scan's keys: the one of the key group it lies in, or the whole groups it holds.
     if per_group % size == 0:
@@ -191,7 +196,7 @@ def _prepare(params, batch: int, config: RolloutConfig):
     """The brains of a batch of ``batch`` rows from ``params`` (B rows, or K repeated):
     repeated rows (an evaluation's tasks and lifetimes) prepared once each, since the native
     backend's packing is a tenth of an evaluation's work (docs/performance.md, 2026-12-24)."""
-    ops = brain_ops(config.backend, config.threads, config.groups)
+    ops = brain_ops(config.backend, config.threads, config.groups, config.gather)
     reps = batch // params_rows(params)
     return ops.prepare(params) if reps == 1 else ops.prepare_repeated(params, reps)
 
@@ -199,7 +204,7 @@ def _prepare(params, batch: int, config: RolloutConfig):
 def _lifetimes(params, keys, schedule, lesion, config, reducer, trace, prepared=None):
     """:func:`lifetimes` as one scan over the whole batch (``prepared``: its brains, if the
     caller prepared them)."""
-    ops = brain_ops(config.backend, config.threads, config.groups)
+    ops = brain_ops(config.backend, config.threads, config.groups, config.gather)
     world = config.world
     env_params = EnvParams(schedule=schedule)
     batch, groups = schedule.shape[0], keys.shape[0]
@@ -284,7 +289,16 @@ def _native_env_scan(
     else:  # the whole lifetime in one call
         threads = config.threads or default_threads()
         _, packed = native_env.closed_loop(
-            consts, prepared, brain, lesion, schedule, noise, obs, packed, threads
+            consts,
+            prepared,
+            brain,
+            lesion,
+            schedule,
+            noise,
+            obs,
+            packed,
+            threads,
+            gather=config.gather,
         )
         record = None
     acc = native_env.unpack_acc(*packed[2:], acc)

@@ -186,6 +186,7 @@ class Evaluator:
     lesion: tuple[str, ...] = ()
     lifetimes: int = 1
     groups: bool = True  # the native kernel's group path (same numbers; off to measure it)
+    gather: bool | None = None  # its tile path by the gather instruction (None: the host's)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_reducer", make_reducer(self.experiment))
@@ -195,6 +196,7 @@ class Evaluator:
             backend=self.backend,
             record=record,
             groups=self.groups,
+            gather=self.gather,
             env=env_step_of(self.experiment, self.backend),
         )
         object.__setattr__(self, "_config", config)

@@ -538,10 +538,13 @@ def native_step(
     learn: bool = True,
     threads: int | None = None,
     build: Build | None = None,
+    gather: bool | None = None,
 ) -> NativeState:
     """One synchronous step of all B assemblies through the C++ kernel, the same model as
     :func:`hcce.neural.network.step`. ``sensors [B, n_sensor_inputs]``, ``lesion [B, n_agents]``;
-    ``build``: which kernel build (default: the widest this CPU runs, ``HCCE_ISA``).
+    ``build``: which kernel build (default: the widest this CPU runs, ``HCCE_ISA``);
+    ``gather``: the tile path by the gather instruction (None: this host's choice,
+    :func:`~hcce.neural.native.build.hardware_gather`; the same numbers either way).
     """
     target = load(build)
     layout = nparams.layout
@@ -560,7 +563,7 @@ def native_step(
         *kernel_buffers(nparams, nstate),
         sensors.astype(jnp.float32),
         lesion.astype(jnp.float32),
-        **kernel_attributes(layout, learn, threads or default_threads()),
+        **kernel_attributes(layout, learn, threads or default_threads(), gather),
     )
     return NativeState(weights=weights, acts=acts)
 
@@ -572,15 +575,18 @@ def kernel_buffers(nparams: NativeParams, nstate: NativeState) -> tuple[jax.Arra
     return (p.consts, p.cols, p.counts, p.modes, p.rows, nstate.weights, nstate.acts)
 
 
-def kernel_attributes(layout: TileLayout, learn: bool, threads: int) -> dict:
-    """The brain's attributes of every kernel call."""
+def kernel_attributes(
+    layout: TileLayout, learn: bool, threads: int, gather: bool | None = None
+) -> dict:
+    """The brain's attributes of every kernel call (``gather`` None: this host's choice)."""
+    gather = hardware_gather() if gather is None else gather
     return dict(
         agent_meta=np.asarray(layout.agent_meta, np.int64),
         link_meta=np.asarray(layout.link_meta, np.int64),
         learn=np.int64(learn),
         threads=np.int64(threads),
         vector=np.int64(layout.vector),
-        gather=np.int64(hardware_gather()),  # speed only: the same values either way
+        gather=np.int64(gather),  # speed only: the same values either way
     )
 
 
