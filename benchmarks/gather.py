@@ -69,28 +69,14 @@ def make_run(args, instruction: bool):
         evaluate = Evaluator(exp, "native", lifetimes=exp.evaluation.lifetimes, gather=instruction)
         part = {k: v[: size * NATIVE_MERGES] for k, v in batch.items()}
         return lambda: evaluate_batch(evaluate, part, key, size)
-    import jax
-
-    from hcce.bench.network import random_genomes
+    from hcce.bench.rollout import random_batch
     from hcce.brain.rollout import RolloutConfig, run_lifetimes, split_devices
-    from hcce.experiments.evaluator import make_reducer, measure_config, plan_lifetimes
-    from hcce.experiments.runner import resolve_experiment
-    from hcce.world.protocol import strategy_schedule
 
-    exp = resolve_experiment("redesign")  # hcce bench's model and world
-    genomes = random_genomes(exp.model, args.batch)
-    schedules = strategy_schedule("os", exp.world)[None]
-    params, keys, schedule, lesion = plan_lifetimes(
-        exp, genomes, jax.random.key(0)[None], schedules
-    )
+    exp, params, keys, schedule, lesion, reducer, mcfg = random_batch(args.batch, False)
     config = RolloutConfig(
-        world=exp.world,
-        backend="native",
-        record=measure_config(exp).agents,
-        env=args.env,
-        gather=instruction,
+        world=exp.world, backend="native", record=mcfg.agents, env=args.env, gather=instruction
     )
-    reducer, devices = make_reducer(exp), split_devices(args.batch, 1, None)
+    devices = split_devices(args.batch, 1, None)
     return lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer, devices=devices)
 
 

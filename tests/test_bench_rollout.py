@@ -114,5 +114,5 @@ def test_step_shares_sum_to_the_step(monkeypatch) -> None:
     assert shares["kernel"] == pytest.approx(0.6) and shares["world"] == pytest.approx(0.1)
     assert shares["measures"] == 0.0  # a part that seems to cost less than nothing: 0
     assert shares["rest"] == pytest.approx(0.3)
-    steps = 8 * rollout._setup(8, True)[0].world.lifetime_steps
+    steps = 8 * rollout.random_batch(8, True)[0].world.lifetime_steps
     assert shares["step_us"] == pytest.approx(10.0 / steps * 1e6)

@@ -40,7 +40,10 @@ class Row:
     env: str = "xla"
 
 
-def _setup(batch: int, quick: bool):
+def random_batch(batch: int, quick: bool):
+    """The closed-loop bench's batch: ``batch`` random genomes of the ``redesign`` stage-2
+    model (a short world when ``quick``), planned as one lifetime of OS rewards on a common
+    key: ``(exp, params, keys, schedule, lesion, reducer, measure config)``."""
     from hcce.bench.network import random_genomes
     from hcce.experiments.evaluator import make_reducer, measure_config, plan_lifetimes
     from hcce.experiments.runner import resolve_experiment
@@ -65,7 +68,7 @@ def time_rollout(
     ``env``: the step outside the brain in XLA or in native code (native path only)."""
     from hcce.brain.rollout import RolloutConfig, run_lifetimes, split_devices
 
-    exp, params, keys, schedule, lesion, reducer, mcfg = _setup(batch, quick)
+    exp, params, keys, schedule, lesion, reducer, mcfg = random_batch(batch, quick)
     config = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents, env=env)
     n = split_devices(batch, 1, devices)
     run = lambda: run_lifetimes(params, keys, schedule, lesion, config, reducer, devices=n)  # noqa: E731
@@ -118,7 +121,7 @@ def step_shares(path: str, batch: int, quick: bool) -> dict[str, float]:
     rows) spent in the brain step (the kernel), the world, the measures and the rest."""
     from hcce.brain.rollout import RolloutConfig, run_lifetimes
 
-    exp, params, keys, schedule, lesion, reducer, mcfg = _setup(batch, quick)
+    exp, params, keys, schedule, lesion, reducer, mcfg = random_batch(batch, quick)
     base = RolloutConfig(world=exp.world, backend=path, record=mcfg.agents)
 
     def seconds(config: RolloutConfig) -> float:

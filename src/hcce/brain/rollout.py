@@ -171,9 +171,7 @@ def lifetimes(
     # the backend cannot split them (pieces None) each scan prepares its own and XLA drops
     # this unused whole-batch packing.
     prepared = _prepare(params, batch, config)
-    pieces = brain_ops(config.backend, config.threads, config.groups, config.gather).split_prepared(
-        prepared, n
-    )
+    pieces = _ops(config).split_prepared(prepared, n)
     params = repeat_rows(params, batch // params_rows(params))
     # Each scan's keys: the one of the key group it lies in, or the whole groups it holds.
     if per_group % size == 0:
@@ -192,11 +190,16 @@ def lifetimes(
     return jax.tree.map(lambda x: x.reshape(batch, *x.shape[2:]), out)
 
 
+def _ops(config: RolloutConfig):
+    """The brain backend's functions as ``config`` sets them (threads, group path, gather)."""
+    return brain_ops(config.backend, config.threads, config.groups, config.gather)
+
+
 def _prepare(params, batch: int, config: RolloutConfig):
     """The brains of a batch of ``batch`` rows from ``params`` (B rows, or K repeated):
     repeated rows (an evaluation's tasks and lifetimes) prepared once each, since the native
     backend's packing is a tenth of an evaluation's work (docs/performance.md, 2026-12-24)."""
-    ops = brain_ops(config.backend, config.threads, config.groups, config.gather)
+    ops = _ops(config)
     reps = batch // params_rows(params)
     return ops.prepare(params) if reps == 1 else ops.prepare_repeated(params, reps)
 
@@ -204,7 +207,7 @@ def _prepare(params, batch: int, config: RolloutConfig):
 def _lifetimes(params, keys, schedule, lesion, config, reducer, trace, prepared=None):
     """:func:`lifetimes` as one scan over the whole batch (``prepared``: its brains, if the
     caller prepared them)."""
-    ops = brain_ops(config.backend, config.threads, config.groups, config.gather)
+    ops = _ops(config)
     world = config.world
     env_params = EnvParams(schedule=schedule)
     batch, groups = schedule.shape[0], keys.shape[0]
